@@ -1,0 +1,34 @@
+# One-command set-up: every target creates .venv and installs requirements.txt when missing or changed.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+CASE ?= case1_general
+METHOD ?= soco
+export ROS_LOCALHOST_ONLY ?= 1
+
+.PHONY: demo test bench lint colcon-test clean
+
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install -q --disable-pip-version-check --no-deps -e .
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/socovs-demo --case $(CASE) --method $(METHOD) --out out
+
+test: $(STAMP)
+	$(PY) -m pytest -q test
+
+bench: $(STAMP)
+	$(PY) -m bench.run_all
+
+lint: $(STAMP)
+	$(PY) -m flake8 socovs_ros test bench launch
+
+colcon-test: $(STAMP)
+	PATH=$(abspath $(VENV))/bin:$$PATH bash test/colcon_check.sh
+
+clean:
+	rm -rf $(VENV) build install log out

@@ -1,0 +1,40 @@
+"""ament_python package socovs_ros: installs with colcon build or pip install -e ."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'socovs_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config/cases', glob('config/cases/*.yaml')),
+        ('share/' + package_name + '/config/targets', glob('config/targets/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.py')),
+    ],
+    package_data={package_name: ['data/*.yaml']},
+    install_requires=['setuptools', 'numpy', 'scipy', 'clarabel', 'opencv-python-headless',
+                      'pyyaml', 'matplotlib'],
+    zip_safe=True,
+    maintainer='socovs_ros maintainers',
+    maintainer_email='socovs@example.com',
+    description='SOCO visual servoing for an eye-in-hand arm, with IBVS/PBVS baselines.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'feature_tracker = socovs_ros.nodes.feature_tracker:main',
+            'visual_servo_controller = socovs_ros.nodes.visual_servo_controller:main',
+            'mock_camera_robot = socovs_ros.nodes.mock_camera_robot:main',
+            'socovs-sim = socovs_ros.tools.sim_cli:main',
+            'socovs-compare = socovs_ros.tools.compare_cli:main',
+            'socovs-track = socovs_ros.tools.track_cli:main',
+            'socovs-demo = socovs_ros.tools.demo:main',
+        ],
+    },
+)

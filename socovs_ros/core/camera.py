@@ -1,0 +1,98 @@
+"""Pinhole camera with plumb_bob distortion: projection and normalised <-> pixel conversion."""
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from socovs_ros.core.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """Intrinsics of a pinhole camera; `distortion` is plumb_bob [k1, k2, p1, p2, k3]."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
+
+    def __post_init__(self):
+        if not (self.width > 0 and self.height > 0):
+            raise ConfigError(f'camera: width and height must be positive, got {self.width}x{self.height}')
+        for name in ('fx', 'fy'):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f'camera: {name} must be a positive number, got {value}')
+        for name in ('cx', 'cy'):
+            if not np.isfinite(getattr(self, name)):
+                raise ConfigError(f'camera: {name} must be finite')
+        d = tuple(float(v) for v in self.distortion)
+        if len(d) < 5:
+            d = d + (0.0,) * (5 - len(d))
+        if len(d) != 5 or not all(np.isfinite(d)):
+            raise ConfigError('camera: distortion must be 5 finite plumb_bob coefficients [k1, k2, p1, p2, k3]')
+        object.__setattr__(self, 'distortion', d)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The 3x3 intrinsic matrix K."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def has_distortion(self) -> bool:
+        return any(v != 0.0 for v in self.distortion)
+
+    def with_intrinsics(self, **changes) -> 'PinholeCamera':
+        """A copy with some of fx, fy, cx, cy, distortion replaced (e.g. a miscalibrated belief)."""
+        return replace(self, **changes)
+
+    def normalized_to_pixel(self, xy: np.ndarray) -> np.ndarray:
+        """Undistorted normalised coordinates (n, 2) to pixels (n, 2), without distortion."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return np.column_stack((self.fx * xy[:, 0] + self.cx, self.fy * xy[:, 1] + self.cy))
+
+    def pixel_to_normalized(self, uv: np.ndarray) -> np.ndarray:
+        """Undistorted pixels (n, 2) to normalised coordinates (n, 2)."""
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        return np.column_stack(((uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy))
+
+    def distort_normalized(self, xy: np.ndarray) -> np.ndarray:
+        """Apply plumb_bob distortion to normalised coordinates (n, 2)."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        k1, k2, p1, p2, k3 = self.distortion
+        x, y = xy[:, 0], xy[:, 1]
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        return np.column_stack((xd, yd))
+
+    def project(self, points_camera: np.ndarray, distort: bool = True) -> np.ndarray:
+        """Project 3-D points in the optical frame (n, 3) to pixels (n, 2); depth must be positive."""
+        p = np.asarray(points_camera, dtype=float).reshape(-1, 3)
+        xy = p[:, :2] / p[:, 2:3]
+        if distort and self.has_distortion:
+            xy = self.distort_normalized(xy)
+        return self.normalized_to_pixel(xy)
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = 'camera') -> 'PinholeCamera':
+        """Build from a scenario mapping {width, height, fx, fy, cx, cy[, distortion]}."""
+        if not isinstance(data, dict):
+            raise ConfigError(f'{where}: expected a mapping with width, height, fx, fy, cx, cy')
+        values = {}
+        for key in ('width', 'height', 'fx', 'fy', 'cx', 'cy'):
+            if key not in data:
+                raise ConfigError(f'{where}.{key}: missing')
+            value = data[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f'{where}.{key}: expected a number, got {value!r}')
+            values[key] = value
+        values['width'], values['height'] = int(values['width']), int(values['height'])
+        distortion = data.get('distortion', (0.0,) * 5)
+        if not isinstance(distortion, (list, tuple)):
+            raise ConfigError(f'{where}.distortion: expected a list of 5 numbers')
+        return cls(distortion=tuple(distortion), **{k: v if k in ('width', 'height') else float(v)
+                                                     for k, v in values.items()})

@@ -1,0 +1,177 @@
+"""Pose algebra of the paper: P = [x, y, z, φ, θ, ψ], R (2.6), T (2.7), G_c (2.9), rigid motion.
+
+φ is yaw about z, θ pitch about y, ψ roll about x: R = Rz(φ)·Ry(θ)·Rx(ψ). Transforms are 4x4
+homogeneous matrices `T_a_b` mapping coordinates in frame b to frame a. Twists are [v, ω] in the
+moving (camera) frame, m/s and rad/s.
+"""
+import numpy as np
+
+from socovs_ros.core.errors import SingularOrientationError
+
+#: |cos θ| below this makes T (eq. 2.7) numerically singular.
+MIN_ABS_COS_PITCH = 1e-3
+
+
+def wrap_angle(angle):
+    """Wrap angles (radians) to (-π, π]."""
+    wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
+def rotation_x(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rotation_y(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rotation_z(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rotation_from_ypr(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R = Rz(φ)·Ry(θ)·Rx(ψ) (eq. 2.6)."""
+    return rotation_z(phi) @ rotation_y(theta) @ rotation_x(psi)
+
+
+def ypr_from_rotation(R: np.ndarray) -> np.ndarray:
+    """[φ, θ, ψ] with R = Rz(φ)·Ry(θ)·Rx(ψ); θ in [-π/2, π/2]."""
+    R = np.asarray(R, dtype=float)
+    theta = np.arcsin(np.clip(-R[2, 0], -1.0, 1.0))
+    if abs(np.cos(theta)) > 1e-9:
+        phi = np.arctan2(R[1, 0], R[0, 0])
+        psi = np.arctan2(R[2, 1], R[2, 2])
+    else:  # gimbal lock: put all of the rotation about z into φ
+        phi = np.arctan2(-R[0, 1], R[1, 1])
+        psi = 0.0
+    return np.array([phi, theta, psi])
+
+
+def transform(R: np.ndarray, t) -> np.ndarray:
+    """4x4 homogeneous transform from a rotation and a translation."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(t, dtype=float).reshape(3)
+    return T
+
+
+def invert_transform(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform."""
+    R, t = T[:3, :3], T[:3, 3]
+    return transform(R.T, -R.T @ t)
+
+
+def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a rigid transform to points (n, 3)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def transform_from_xyz_rpy_deg(xyz, rpy_deg) -> np.ndarray:
+    """Scenario-format pose: xyz metres, rpy_deg = [roll, pitch, yaw] with R = Rz(yaw)·Ry(pitch)·Rx(roll)."""
+    roll, pitch, yaw = np.radians(np.asarray(rpy_deg, dtype=float).reshape(3))
+    return transform(rotation_from_ypr(yaw, pitch, roll), xyz)
+
+
+def xyz_rpy_deg_from_transform(T: np.ndarray):
+    """Inverse of `transform_from_xyz_rpy_deg`: (xyz, [roll, pitch, yaw] in degrees)."""
+    phi, theta, psi = ypr_from_rotation(T[:3, :3])
+    return T[:3, 3].copy(), np.degrees([psi, theta, phi])
+
+
+def pose_vector(T: np.ndarray) -> np.ndarray:
+    """The paper's pose P = [x, y, z, φ, θ, ψ] of a transform T_world_camera."""
+    return np.concatenate((T[:3, 3], ypr_from_rotation(T[:3, :3])))
+
+
+def transform_from_pose_vector(P) -> np.ndarray:
+    """Inverse of `pose_vector`."""
+    P = np.asarray(P, dtype=float).reshape(6)
+    return transform(rotation_from_ypr(*P[3:]), P[:3])
+
+
+def pose_error(P, P_desired) -> np.ndarray:
+    """Camera error e_c = P - P* (eq. 2.4) with the angle differences wrapped to (-π, π]."""
+    e = np.asarray(P, dtype=float) - np.asarray(P_desired, dtype=float)
+    e[3:] = wrap_angle(e[3:])
+    return e
+
+
+def transition_matrix(phi: float, theta: float) -> np.ndarray:
+    """T(φ, θ) (eq. 2.7): maps [φ̇, θ̇, ψ̇] to the angular velocity in the reference frame."""
+    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
+    return np.array([[0.0, -sf, cf * ct], [0.0, cf, sf * ct], [1.0, 0.0, -st]])
+
+
+def pose_jacobian(P) -> np.ndarray:
+    """G_c (eq. 2.9): Ṗ = G_c v_c for a twist v_c = [v, ω] in the camera frame."""
+    P = np.asarray(P, dtype=float).reshape(6)
+    phi, theta, psi = P[3:]
+    if abs(np.cos(theta)) < MIN_ABS_COS_PITCH:
+        raise SingularOrientationError(
+            f'pitch θ = {np.degrees(theta):.2f}° makes T (eq. 2.7) singular (|cos θ| < {MIN_ABS_COS_PITCH}); '
+            'express the poses in another reference frame (e.g. the desired camera frame)')
+    R = rotation_from_ypr(phi, theta, psi)
+    G = np.zeros((6, 6))
+    G[:3, :3] = R
+    G[3:, 3:] = np.linalg.solve(transition_matrix(phi, theta), R)
+    return G
+
+
+def skew(w) -> np.ndarray:
+    """Skew-symmetric matrix [w]x."""
+    x, y, z = np.asarray(w, dtype=float).reshape(3)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def se3_exp(xi) -> np.ndarray:
+    """Exponential of a twist ξ = [v, ω] (times its duration): the exact rigid motion it produces."""
+    xi = np.asarray(xi, dtype=float).reshape(6)
+    v, w = xi[:3], xi[3:]
+    angle = np.linalg.norm(w)
+    W = skew(w)
+    if angle < 1e-9:
+        R = np.eye(3) + W
+        V = np.eye(3) + 0.5 * W
+    else:
+        a, b = np.sin(angle) / angle, (1.0 - np.cos(angle)) / angle ** 2
+        c = (1.0 - a) / angle ** 2
+        R = np.eye(3) + a * W + b * (W @ W)
+        V = np.eye(3) + b * W + c * (W @ W)
+    return transform(R, V @ v)
+
+
+def integrate_twist(T_world_camera: np.ndarray, twist, dt: float) -> np.ndarray:
+    """Exact rigid-body integration of a constant camera-frame twist over dt."""
+    return T_world_camera @ se3_exp(np.asarray(twist, dtype=float) * dt)
+
+
+def twist_adjoint(T_a_b: np.ndarray) -> np.ndarray:
+    """6x6 adjoint: a twist [v; ω] of a rigid body expressed in frame b, re-expressed in frame a."""
+    R, t = T_a_b[:3, :3], T_a_b[:3, 3]
+    Ad = np.zeros((6, 6))
+    Ad[:3, :3] = R
+    Ad[:3, 3:] = skew(t) @ R
+    Ad[3:, 3:] = R
+    return Ad
+
+
+def theta_u(R: np.ndarray) -> np.ndarray:
+    """Axis-angle vector θu of a rotation matrix, with θ in [0, π]."""
+    R = np.asarray(R, dtype=float)
+    cos_angle = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos_angle)
+    if angle < 1e-9:
+        return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    if np.pi - angle < 1e-6:  # near π: axis from the symmetric part
+        B = (R + np.eye(3)) / 2.0
+        axis = np.sqrt(np.clip(np.diag(B), 0.0, None))
+        k = int(np.argmax(axis))
+        axis = B[:, k] / np.sqrt(B[k, k])
+        return angle * axis / np.linalg.norm(axis)
+    return angle / (2.0 * np.sin(angle)) * np.array(
+        [R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])

@@ -1,0 +1,1 @@
+"""Thin ROS 2 nodes: translate messages and parameters to core and vision calls."""

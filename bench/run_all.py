@@ -1,9 +1,8 @@
 """Run every benchmark module and print its Markdown report (`make bench`)."""
 import importlib
+import os
 import platform
 import sys
-
-import os
 
 MODULES = ('bench.bench_controller', 'bench.bench_vision', 'bench.bench_ros')
 

@@ -19,11 +19,12 @@ def test_rotation_matches_eq_2_6_and_round_trips():
     for _ in range(50):
         P = random_pose_vector()
         phi, theta, psi = P[3:]
-        c, s = np.cos, np.sin
+        cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+        cp, sp = np.cos(psi), np.sin(psi)
         expected = np.array([
-            [c(phi) * c(theta), c(phi) * s(theta) * s(psi) - s(phi) * c(psi), c(phi) * s(theta) * c(psi) + s(phi) * s(psi)],
-            [s(phi) * c(theta), s(phi) * s(theta) * s(psi) + c(phi) * c(psi), s(phi) * s(theta) * c(psi) - c(phi) * s(psi)],
-            [-s(theta), c(theta) * s(psi), c(theta) * c(psi)]])
+            [cf * ct, cf * st * sp - sf * cp, cf * st * cp + sf * sp],
+            [sf * ct, sf * st * sp + cf * cp, sf * st * cp - cf * sp],
+            [-st, ct * sp, ct * cp]])
         np.testing.assert_allclose(pose.rotation_from_ypr(phi, theta, psi), expected, atol=1e-12)
         np.testing.assert_allclose(pose.pose_vector(pose.transform_from_pose_vector(P)), P, atol=1e-9)
 
@@ -93,7 +94,8 @@ def test_camera_projection_and_bad_intrinsics():
 
 def test_interaction_matrix_predicts_feature_motion():
     cam = PinholeCamera(640, 480, 1395.92, 1397.88, 296.54, 266.04)
-    points = np.array([[0.015, 0.015, 0.3], [0.015, -0.015, 0.31], [-0.015, -0.015, 0.29], [-0.015, 0.015, 0.3]])
+    points = np.array([[0.015, 0.015, 0.3], [0.015, -0.015, 0.31],
+                       [-0.015, -0.015, 0.29], [-0.015, 0.015, 0.3]])
     twist = RNG.normal(size=6) * 0.1
     h = 1e-6
     T = pose.se3_exp(twist * h)

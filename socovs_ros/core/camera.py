@@ -20,7 +20,8 @@ class PinholeCamera:
 
     def __post_init__(self):
         if not (self.width > 0 and self.height > 0):
-            raise ConfigError(f'camera: width and height must be positive, got {self.width}x{self.height}')
+            raise ConfigError(
+                f'camera: width and height must be positive, got {self.width}x{self.height}')
         for name in ('fx', 'fy'):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -32,7 +33,8 @@ class PinholeCamera:
         if len(d) < 5:
             d = d + (0.0,) * (5 - len(d))
         if len(d) != 5 or not all(np.isfinite(d)):
-            raise ConfigError('camera: distortion must be 5 finite plumb_bob coefficients [k1, k2, p1, p2, k3]')
+            raise ConfigError('camera: distortion must be 5 finite plumb_bob coefficients '
+                              '[k1, k2, p1, p2, k3]')
         object.__setattr__(self, 'distortion', d)
 
     @property
@@ -94,5 +96,5 @@ class PinholeCamera:
         distortion = data.get('distortion', (0.0,) * 5)
         if not isinstance(distortion, (list, tuple)):
             raise ConfigError(f'{where}.distortion: expected a list of 5 numbers')
-        return cls(distortion=tuple(distortion), **{k: v if k in ('width', 'height') else float(v)
-                                                     for k, v in values.items()})
+        values.update({k: float(values[k]) for k in ('fx', 'fy', 'cx', 'cy')})
+        return cls(distortion=tuple(distortion), **values)

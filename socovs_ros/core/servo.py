@@ -52,7 +52,8 @@ class ControllerConfig:
         if self.feature_weight is not None:
             _positive('feature_weight', self.feature_weight)
         if self.depth_mode not in DEPTH_MODES:
-            raise ConfigError(f'depth_mode: expected one of {", ".join(DEPTH_MODES)}, got {self.depth_mode!r}')
+            raise ConfigError(f'depth_mode: expected one of {", ".join(DEPTH_MODES)}, '
+                              f'got {self.depth_mode!r}')
         if self.image_bounds is not None:
             b = self.image_bounds
             if len(b) != 4 or not all(_is_number(v) for v in b):

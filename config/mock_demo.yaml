@@ -1,0 +1,38 @@
+# The mock loop: mock_camera_robot -> feature_tracker -> visual_servo_controller -> mock_camera_robot.
+# Used by `make demo` (socovs-demo), launch/socovs_mock.launch.py and the integration tests; every
+# node is started as `<console script> --ros-args --params-file config/mock_demo.yaml -p ...`.
+#
+# Speed: the paper's λ = 0.99 per 0.1 s tick needs 80-90 s of servoing for Case 1. Here the error is
+# made to decay as exp(-t/τ) with τ = convergence_time_constant = 2 s at a 30 Hz control rate, i.e.
+# λ = exp(-Δt/τ) = exp(-1/60) = 0.9835 per tick for SOCO and gain = 1 - λ = 0.0165 per tick for
+# IBVS/PBVS, whatever rate_hz is. Case 1 then converges in about 20 s of servoing. Set
+# convergence_time_constant: 0.0 to use `lambda` and `gain` per tick as in the paper.
+/**:
+  ros__parameters:
+    scenario: case1_general
+    twist_topic: servo_node/delta_twist_cmds
+
+mock_camera_robot:
+  ros__parameters:
+    fps: 30.0
+    command_timeout: 0.1
+    command_latency: 0.0
+    ignored_axis: ''
+    noise_sigma: 0.0
+
+feature_tracker:
+  ros__parameters:
+    max_image_age: 0.5
+
+visual_servo_controller:
+  ros__parameters:
+    method: soco
+    rate_hz: 30.0
+    tick_on_features: false
+    convergence_time_constant: 2.0
+    lambda: 0.99
+    gain: 0.125
+    alpha: -1.0
+    feature_timeout: 0.3
+    start_enabled: false
+    fallback_to_ibvs: false

@@ -1,0 +1,144 @@
+"""mock_camera_robot: a stand-in for the CRS-A255 arm with its eye-in-hand camera.
+
+Starts at the scenario's initial pose, executes the camera-frame twists received on `twist_topic`
+(geometry_msgs/TwistStamped, m/s and rad/s) by exact rigid-body integration of each piecewise-constant
+command (core.pose.integrate_twist), stops when no command arrived for `command_timeout`, can drop one
+twist axis like a 5-DOF arm (`ignored_axis`) and delay every command (`command_latency`). At `fps` it
+renders the target with the true camera and publishes `camera/image_raw` (mono8), `camera/camera_info`
+(the scenario's controller_camera: what calibration says) and `~/camera_pose` (PoseStamped, the true
+camera pose in `target_frame`), all three with the same stamp.
+"""
+import sys
+from collections import deque
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import integrate_twist, invert_transform
+from socovs_ros.core.servo import AXIS_NAMES
+from socovs_ros.nodes.conversions import (InputGuard, MalformedMessage, camera_to_msg, image_to_msg,
+                                          pose_msg_from_transform, twist_from_msg)
+from socovs_ros.nodes.parameters import LiveParameters, Spec, declare
+from socovs_ros.nodes.runtime import run
+from socovs_ros.nodes.targets import dot_target
+from socovs_ros.vision.renderer import RenderOptions, render_target
+
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+POSE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+SPECS = (
+    Spec('scenario', '', 'scenario file or case name (config/cases): cameras, target, initial pose',
+         read_only=True),
+    Spec('fps', 30.0, 'camera frame rate (Hz)', (1.0, 1000.0)),
+    Spec('command_timeout', 0.1, 'the arm stops when the newest command is older than this (s)', (0.001, 10.0)),
+    Spec('command_latency', 0.0, 'each command takes effect this long after it arrives (s)', (0.0, 5.0)),
+    Spec('ignored_axis', '', "a camera twist axis the arm cannot move (5-DOF); '': none",
+         choices=('',) + AXIS_NAMES),
+    Spec('noise_sigma', 0.0, 'Gaussian image noise (grey levels) of the rendered images', (0.0, 100.0)),
+    Spec('camera_frame', 'camera_optical_frame', 'frame_id of the image and camera_info', read_only=True),
+    Spec('target_frame', 'target', 'frame_id of ~/camera_pose', read_only=True),
+    Spec('twist_topic', 'servo_node/delta_twist_cmds', 'input topic of the twist', read_only=True),
+)
+
+
+class TwistIntegrator:
+    """Exact motion under piecewise-constant camera twists, each held until the next or a timeout."""
+
+    def __init__(self, T_target_camera: np.ndarray, start_time: float):
+        self.pose = np.array(T_target_camera, dtype=float)
+        self.time = start_time
+        self.twist = np.zeros(6)
+        self.twist_since = -np.inf
+        self.pending = deque()          # (time it takes effect, twist)
+        self.timeout, self.latency, self.ignored = 0.1, 0.0, None
+
+    def command(self, twist: np.ndarray, received: float) -> None:
+        twist = np.array(twist, dtype=float)
+        if self.ignored is not None:
+            twist[self.ignored] = 0.0
+        self.pending.append((received + self.latency, twist))
+
+    def active_twist(self) -> np.ndarray:
+        """The twist moving the camera at `self.time` (zero after the timeout)."""
+        return self.twist if self.time <= self.twist_since + self.timeout else np.zeros(6)
+
+    def advance(self, now: float) -> np.ndarray:
+        """Move the camera to time `now`; the new T_target_camera."""
+        while self.pending and self.pending[0][0] <= now:
+            start, twist = self.pending.popleft()
+            self._hold_until(max(start, self.time))
+            self.twist, self.twist_since = twist, max(start, self.time)
+        self._hold_until(now)
+        return self.pose
+
+    def _hold_until(self, t: float) -> None:
+        moving_until = min(t, self.twist_since + self.timeout)
+        if moving_until > self.time:
+            self.pose = integrate_twist(self.pose, self.twist, moving_until - self.time)
+        self.time = max(self.time, t)
+
+
+class MockCameraRobotNode(Node):
+    NAME = 'mock_camera_robot'
+
+    def __init__(self, **node_kwargs):
+        super().__init__(self.NAME, **node_kwargs)
+        self.guard = InputGuard(self.get_logger())
+        fixed = declare(self, [s for s in SPECS if s.read_only])
+        if not fixed['scenario']:
+            raise ConfigError('scenario: required (a scenario file or a case name such as case1_general)')
+        self.target, self.scenario = dot_target(fixed['scenario'], '')
+        self.camera_frame, self.target_frame = fixed['camera_frame'], fixed['target_frame']
+        self.robot = TwistIntegrator(self.scenario.initial_pose, self._now())
+        self.image_pub = self.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
+        self.info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+        self.pose_pub = self.create_publisher(PoseStamped, '~/camera_pose', POSE_QOS)
+        self.create_subscription(TwistStamped, fixed['twist_topic'], self._on_twist, COMMAND_QOS)
+        self.timer = None
+        self.params = LiveParameters(self, [s for s in SPECS if not s.read_only], dict, self._apply)
+        self._apply(self.params.settings)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _apply(self, values: dict) -> None:
+        self.robot.timeout, self.robot.latency = values['command_timeout'], values['command_latency']
+        self.robot.ignored = AXIS_NAMES.index(values['ignored_axis']) if values['ignored_axis'] else None
+        self.render_options = RenderOptions(noise_sigma=values['noise_sigma'])
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+        self.timer = self.create_timer(1.0 / values['fps'], self.publish_frame)
+
+    def _on_twist(self, msg: TwistStamped) -> None:
+        try:
+            twist = twist_from_msg(msg)
+        except MalformedMessage as error:
+            self.guard.reject('twist', str(error))
+            return
+        now = self._now()
+        self.robot.advance(now)
+        self.robot.command(twist, now)
+
+    def publish_frame(self) -> None:
+        """Render the target at the current pose; publish image, camera_info and pose with one stamp."""
+        T_target_camera = self.robot.advance(self._now())
+        rendered = render_target(self.scenario.camera, self.target, invert_transform(T_target_camera),
+                                 self.render_options)
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.camera_frame)
+        self.image_pub.publish(image_to_msg(rendered.image, header, 'mono8'))
+        self.info_pub.publish(camera_to_msg(self.scenario.controller_camera, header))
+        self.pose_pub.publish(pose_msg_from_transform(T_target_camera, Header(stamp=header.stamp,
+                                                                              frame_id=self.target_frame)))
+
+
+def main(args=None):
+    sys.exit(run(MockCameraRobotNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,114 @@
+"""Declared, described, validated and live-applied node parameters (what `ros2 param set` talks to).
+
+A node lists its parameters as `Spec`s and gives two functions: `build(values) -> settings` raises
+ConfigError (one line) for a bad combination, `apply(settings)` makes valid settings take effect.
+`LiveParameters` validates in the on-set callback (a rejected value keeps the old one and returns
+the ConfigError text as the reason) and applies in the post-set callback.
+"""
+from dataclasses import dataclass
+import math
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple
+
+import numpy as np
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import transform_from_xyz_rpy_deg
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One parameter: name, default (its type is the parameter's type), description, range or choices."""
+
+    name: str
+    default: Any
+    description: str
+    range: Optional[Tuple[float, float]] = None
+    choices: Tuple[str, ...] = ()
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.choices:
+            d.additional_constraints = 'one of: ' + ', '.join(self.choices)
+        if self.range is not None and isinstance(self.default, bool):
+            raise TypeError(f'{self.name}: a range needs a numeric default')
+        if self.range is not None and isinstance(self.default, int):
+            d.integer_range = [IntegerRange(from_value=int(self.range[0]), to_value=int(self.range[1]), step=1)]
+        elif self.range is not None:
+            d.floating_point_range = [FloatingPointRange(from_value=float(self.range[0]),
+                                                         to_value=float(self.range[1]), step=0.0)]
+        return d
+
+
+class LiveParameters:
+    """Declares `specs` on `node`; keeps `values` (name -> value) and `settings` (the built object)."""
+
+    def __init__(self, node, specs: Sequence[Spec], build: Callable[[Dict[str, Any]], Any],
+                 apply: Callable[[Any], None]):
+        self.specs = {s.name: s for s in specs}
+        self._build, self._apply = build, apply
+        self.values: Dict[str, Any] = declare(node, specs)
+        self.settings = build(dict(self.values))
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._applied)
+
+    def _changes(self, parameters) -> Dict[str, Any]:
+        return {p.name: plain(p.value) for p in parameters if p.name in self.specs}
+
+    def _validate(self, parameters) -> SetParametersResult:
+        changes = self._changes(parameters)
+        if not changes:  # not ours: accept
+            return SetParametersResult(successful=True)
+        try:
+            for name, value in changes.items():
+                check_choice(self.specs[name], value)
+            self._build({**self.values, **changes})
+        except ConfigError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _applied(self, parameters) -> None:
+        changes = self._changes(parameters)
+        if changes:
+            self.values.update(changes)
+            self.settings = self._build(dict(self.values))
+            self._apply(self.settings)
+
+
+def declare(node, specs: Sequence[Spec]) -> Dict[str, Any]:
+    """Declare the parameters (overrides from --ros-args apply); name -> value, ConfigError if one is bad."""
+    try:
+        declared = node.declare_parameters('', [(s.name, s.default, s.descriptor()) for s in specs])
+    except (InvalidParameterValueException, InvalidParameterTypeException) as error:
+        raise ConfigError(one_line(error)) from None
+    values = {p.name: plain(p.value) for p in declared}
+    for spec in specs:
+        check_choice(spec, values[spec.name])
+    return values
+
+
+def pose_parameter(value, name: str) -> Optional[np.ndarray]:
+    """[x, y, z, roll, pitch, yaw_deg] as a 4x4 transform; None for unset or []."""
+    if not value:
+        return None
+    if len(value) != 6 or not all(math.isfinite(v) for v in value):
+        raise ConfigError(f'{name}: expected [x, y, z, roll_deg, pitch_deg, yaw_deg] or [], got {value}')
+    return transform_from_xyz_rpy_deg(value[:3], value[3:])
+
+
+def check_choice(spec: Spec, value) -> None:
+    if spec.choices and value not in spec.choices:
+        raise ConfigError(f'{spec.name}: expected one of {", ".join(spec.choices)}, got {value!r}')
+
+
+def plain(value):
+    """Parameter values as plain Python (arrays become lists)."""
+    return list(value) if hasattr(value, '__len__') and not isinstance(value, str) else value
+
+
+def one_line(error: Exception) -> str:
+    return ' '.join(str(error).split())

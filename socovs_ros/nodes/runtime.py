@@ -1,0 +1,54 @@
+"""The main() of every node: init, spin until Ctrl-C or shutdown, clean up; bad configuration exits 2."""
+import sys
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+from socovs_ros.core.errors import ConfigError
+
+#: config/ of the source tree, or share/socovs_ros/config of a colcon install.
+CONFIG_DIRS = (Path(__file__).resolve().parents[2] / 'config',
+               Path(sys.prefix) / 'share' / 'socovs_ros' / 'config')
+
+
+def config_dir() -> Path:
+    for candidate in CONFIG_DIRS:
+        if candidate.is_dir():
+            return candidate
+    raise ConfigError(f'config directory not found (looked in {", ".join(str(p) for p in CONFIG_DIRS)})')
+
+
+def resolve_case(name_or_path: str) -> Path:
+    """A scenario file: an existing path, or a case name such as case1_general in config/cases."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    cases = config_dir() / 'cases'
+    candidate = cases / (name_or_path if name_or_path.endswith('.yaml') else name_or_path + '.yaml')
+    if candidate.is_file():
+        return candidate
+    known = ', '.join(sorted(p.stem for p in cases.glob('*.yaml')))
+    raise ConfigError(f'scenario {name_or_path!r}: no such file or case (cases: {known})')
+
+
+def run(node_class, args=None) -> int:
+    """Spin one node; a ConfigError while building it is printed as one line and exits 2."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_class()
+        rclpy.spin(node)
+    except ConfigError as error:
+        print(f'{node_class.NAME}: error: {error}', file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        if rclpy.ok():
+            raise  # a real error; otherwise a callback raced the shutdown by SIGINT / SIGTERM
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,424 @@
+"""visual_servo_controller: SOCO / IBVS / PBVS on the tracker's features and target pose.
+
+Subscribes `camera/camera_info` (intrinsics), `feature_tracker/features` (PolygonStamped, undistorted
+pixels in target order), `feature_tracker/target_pose` (PoseStamped, the target in the camera optical
+frame) and `feature_tracker/status`. A timer at `rate_hz` (or every new features message, with
+`tick_on_features`) runs the controller and publishes a TwistStamped on `twist_topic` (reliable,
+stamped with the publish time, m/s and rad/s, in the camera optical frame or, with `hand_eye`, in
+`tool_frame`). `~/status` (DiagnosticStatus, every tick): message = the state (disabled, waiting,
+servoing, converged, lost, fault) and key-values with the errors, the solve time and the stamp of the
+features the twist answers. `/diagnostics` (DiagnosticArray, 1 Hz and on every state change).
+Services: `~/enable` (SetBool), `~/capture_goal` (Trigger: the current features and pose become the goal).
+
+Every tick that is not 'servoing' commands an exactly zero twist; when disabled, one zero twist is sent
+at the transition and then nothing (so another command source may take over).
+"""
+import math
+import sys
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo
+from std_srvs.srv import SetBool, Trigger
+
+from socovs_ros.core.controllers import limit_twist, make_controller
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.interaction import DEPTH_MODES
+from socovs_ros.core.metrics import pose_errors
+from socovs_ros.core.pose import invert_transform, transform_points, twist_adjoint
+from socovs_ros.core.servo import METHODS, PBVS_ROTATIONS, ControllerConfig, ServoGoal, ServoMeasurement
+from socovs_ros.nodes.conversions import (InputGuard, MalformedMessage, camera_from_msg, check_stamp,
+                                          diagnostic, diagnostic_values, points_from_polygon,
+                                          transform_from_pose_msg, twist_msg)
+from socovs_ros.nodes.parameters import LiveParameters, Spec, declare, pose_parameter
+from socovs_ros.nodes.runtime import run
+from socovs_ros.nodes.targets import load_target_points
+
+STATES = ('disabled', 'waiting', 'servoing', 'converged', 'lost', 'fault')
+LEVELS = {'disabled': DiagnosticStatus.OK, 'waiting': DiagnosticStatus.OK, 'servoing': DiagnosticStatus.OK,
+          'converged': DiagnosticStatus.OK, 'lost': DiagnosticStatus.WARN, 'fault': DiagnosticStatus.ERROR}
+#: Once converged, servoing resumes only when the feature error exceeds this many times the threshold.
+RESUME_FACTOR = 2.0
+DIAGNOSTICS_PERIOD_S = 1.0
+COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+TRACKER_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+
+ARRAY = Parameter.Type.DOUBLE_ARRAY
+SPECS = (
+    Spec('method', 'soco', 'control law: soco (eqs. 3.16-3.23), ibvs or pbvs', choices=METHODS),
+    Spec('rate_hz', 10.0, 'control rate; the Δt of (3.18)-(3.19) is 1/rate_hz', (0.1, 1000.0)),
+    Spec('tick_on_features', False, 'tick on every new features message instead of the timer (less latency); '
+         'Δt stays 1/rate_hz, so set rate_hz to the camera rate'),
+    Spec('lambda', 0.99, 'error-reduction rate λ of (3.17), per tick, in (0, 1)', (0.0, 1.0)),
+    Spec('gain', 0.125, 'IBVS/PBVS per-tick gain: each tick removes this fraction of the error', (0.0, 1.0)),
+    Spec('convergence_time_constant', 0.0, 'τ in s; > 0 makes the error decay as exp(-t/τ) at any rate_hz: '
+         'λ = exp(-Δt/τ) and gain = 1 - exp(-Δt/τ) replace lambda and gain; 0: use them', (0.0, 1e4)),
+    Spec('alpha', -1.0, 'α of (3.16) (>= 0); -1: automatic, eq. (5.1) at the first tick', (-1.0, 1e9)),
+    Spec('feature_weight', 0.0, 'weight of the pixel errors inside (3.17); 0: 1/f (normalised units)',
+         (0.0, 1e6)),
+    Spec('depth_mode', 'current', 'depths and features of the interaction matrix L', choices=DEPTH_MODES),
+    Spec('pbvs_rotation', 'rpy', 'PBVS rotation error: roll-pitch-yaw (eq. 2.4) or theta_u',
+         choices=PBVS_ROTATIONS),
+    Spec('image_bounds', ARRAY, '[u_min, v_min, u_max, v_max] px of the visibility constraint (3.22); '
+         'unset or []: none'),
+    Spec('linear_velocity_limit', 0.0, 'per-axis |v| bound of (3.23), m/s; 0: none', (0.0, 100.0)),
+    Spec('angular_velocity_limit', 0.0, 'per-axis |ω| bound of (3.23), rad/s; 0: none', (0.0, 100.0)),
+    Spec('axis_mask', [True] * 6, '[vx, vy, vz, wx, wy, wz]: false holds that camera twist axis at exactly 0'),
+    Spec('feature_timeout', 0.3, 'features older than this (s, by header stamp) stop the robot: lost',
+         (0.001, 60.0)),
+    Spec('converged_feature_px', 0.5, 'converged when every point is within this distance of s* (px)',
+         (1e-6, 1e4)),
+    Spec('converged_position_m', 0.001, '... and the estimated camera position within this (m)', (1e-9, 1e3)),
+    Spec('converged_rotation_deg', 0.1, '... and the estimated camera rotation within this (deg)',
+         (1e-9, 360.0)),
+    Spec('fallback_to_ibvs', False, 'when SOCO or PBVS fails on a tick, command IBVS for that tick '
+         '(a diagnostic says so) instead of stopping with fault'),
+    Spec('start_enabled', False, 'servo as soon as data arrives; false: wait for ~/enable', read_only=True),
+    Spec('scenario', '', 'scenario file or case name (config/cases): target model and goal', read_only=True),
+    Spec('target_file', '', 'target model file, when no scenario is given', read_only=True),
+    Spec('desired_pose', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_target_camera* (replaces the '
+         "scenario's desired pose)"),
+    Spec('desired_features', ARRAY, '[u1, v1, u2, v2, ...] px: s* (default: the target seen at desired_pose)'),
+    Spec('hand_eye', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_tool_camera; given, twists are published '
+         'in tool_frame (core.pose.twist_adjoint)', read_only=True),
+    Spec('tool_frame', 'tool0', 'frame_id of the twist when hand_eye is given', read_only=True),
+    Spec('twist_topic', 'servo_node/delta_twist_cmds', 'output topic of the twist', read_only=True),
+)
+
+
+@dataclass
+class Settings:
+    """The validated parameters: the controller config and everything the node itself uses."""
+
+    config: ControllerConfig
+    rate_hz: float
+    tick_on_features: bool
+    feature_timeout: float
+    converged_feature_px: float
+    converged_position_m: float
+    converged_rotation_deg: float
+    fallback_to_ibvs: bool
+    desired_pose: Optional[np.ndarray]      # 4x4, or None: the scenario's
+    desired_features: Optional[np.ndarray]  # (n, 2), or None: projected
+
+
+def build_settings(values: dict, n_points: int) -> Settings:
+    """Settings from parameter values; ConfigError names the first bad one."""
+    dt = 1.0 / values['rate_hz']
+    tau = values['convergence_time_constant']
+    lam, gain = (math.exp(-dt / tau), -math.expm1(-dt / tau)) if tau > 0 else (values['lambda'], values['gain'])
+    alpha = values['alpha']
+    if alpha < 0 and alpha != -1.0:
+        raise ConfigError(f'alpha: must be >= 0, or -1 for automatic (eq. 5.1), got {alpha}')
+    bounds = values['image_bounds']
+    if bounds and len(bounds) != 4:
+        raise ConfigError(f'image_bounds: expected [u_min, v_min, u_max, v_max] or [], got {bounds}')
+    if len(values['axis_mask']) != 6:
+        raise ConfigError(f'axis_mask: expected 6 booleans [vx, vy, vz, wx, wy, wz], got {values["axis_mask"]}')
+    config = ControllerConfig().replace(
+        method=values['method'], dt=dt, error_reduction_rate=lam, gain=gain,
+        alpha=None if alpha < 0 else alpha, feature_weight=values['feature_weight'] or None,
+        depth_mode=values['depth_mode'], pbvs_rotation=values['pbvs_rotation'],
+        image_bounds=tuple(bounds) if bounds else None,
+        linear_velocity_limit=values['linear_velocity_limit'] or None,
+        angular_velocity_limit=values['angular_velocity_limit'] or None, axis_mask=tuple(values['axis_mask']))
+    return Settings(config, values['rate_hz'], values['tick_on_features'], values['feature_timeout'],
+                    values['converged_feature_px'], values['converged_position_m'],
+                    values['converged_rotation_deg'], values['fallback_to_ibvs'],
+                    pose_parameter(values['desired_pose'], 'desired_pose'),
+                    features_parameter(values['desired_features'], n_points))
+
+
+def features_parameter(value, n_points: int) -> Optional[np.ndarray]:
+    if not value:
+        return None
+    if len(value) != 2 * n_points or not all(math.isfinite(v) for v in value):
+        raise ConfigError(f'desired_features: expected {2 * n_points} numbers [u1, v1, ...] for the '
+                          f'{n_points} target points, or [], got {len(value)}')
+    return np.asarray(value, dtype=float).reshape(n_points, 2)
+
+
+@dataclass
+class Measurement:
+    """Features and the target pose of one image."""
+
+    stamp: float
+    features_px: np.ndarray
+    T_camera_target: np.ndarray
+
+
+class VisualServoControllerNode(Node):
+    NAME = 'visual_servo_controller'
+
+    def __init__(self, **node_kwargs):
+        super().__init__(self.NAME, **node_kwargs)
+        self.guard = InputGuard(self.get_logger())
+        fixed = declare(self, [s for s in SPECS if s.read_only])
+        self.target_points, self.scenario_goal_pose = load_target_points(fixed['scenario'], fixed['target_file'])
+        self.hand_eye = pose_parameter(fixed['hand_eye'], 'hand_eye')
+        self.tool_frame = fixed['tool_frame']
+        self.enabled = bool(fixed['start_enabled'])
+        self.camera = self.controller = self.goal = self.measurement = None
+        self.captured_goal: Optional[ServoGoal] = None
+        self.camera_frame = ''
+        self.tracker_lost = None           # (stamp, reason) of the newest 'lost' tracker status
+        self.state, self.reason = 'disabled' if not self.enabled else 'waiting', ''
+        self.tick_count, self.timer, self.settings = 0, None, None
+        self.last_errors = (math.nan,) * 4
+        self.last_solve_time_us = math.nan
+        self.last_diagnostics = -math.inf
+        self._pending = {'features': None, 'pose': None}
+
+        live = [s for s in SPECS if not s.read_only]
+        self.params = LiveParameters(self, live, lambda v: build_settings(v, len(self.target_points)), self._apply)
+        self.twist_pub = self.create_publisher(TwistStamped, fixed['twist_topic'], COMMAND_QOS)
+        self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', TRACKER_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', TRACKER_QOS)
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info, qos_profile_sensor_data)
+        self.create_subscription(PolygonStamped, 'feature_tracker/features', self._on_features, TRACKER_QOS)
+        self.create_subscription(PoseStamped, 'feature_tracker/target_pose', self._on_pose, TRACKER_QOS)
+        self.create_subscription(DiagnosticStatus, 'feature_tracker/status', self._on_tracker_status,
+                                 TRACKER_QOS)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.create_service(Trigger, '~/capture_goal', self._on_capture_goal)
+        self._apply(self.params.settings)
+
+    # ------------------------------------------------------------------------------ parameters
+    def _apply(self, settings: Settings) -> None:
+        """Valid parameters take effect at the next tick; a new desired_* replaces a captured goal."""
+        old, self.settings = self.settings, settings
+        if old is not None and not (_same_array(old.desired_pose, settings.desired_pose)
+                                    and _same_array(old.desired_features, settings.desired_features)):
+            self.captured_goal = None
+        if self.camera is not None:
+            if self.controller is None or self.controller.config.method != settings.config.method:
+                self._build_controller()
+            else:
+                self.controller.update_config(settings.config)
+                self._refresh_goal()
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+            self.timer = None
+        if not settings.tick_on_features:
+            self.timer = self.create_timer(1.0 / settings.rate_hz, self.tick)
+
+    def _build_controller(self) -> None:
+        self.controller = make_controller(self.settings.config, self.camera)
+        self.goal = None
+        self._refresh_goal()
+
+    def _refresh_goal(self) -> None:
+        """The goal: captured (~/capture_goal), else desired_* parameters, else the scenario's."""
+        goal = self.captured_goal or self._parameter_goal()
+        if goal is not None and (self.goal is None or not _same_goal(goal, self.goal)):
+            self.goal = goal
+            self.controller.set_goal(goal)
+
+    def _parameter_goal(self) -> Optional[ServoGoal]:
+        pose = self.settings.desired_pose if self.settings.desired_pose is not None else self.scenario_goal_pose
+        if pose is None:
+            return None
+        in_camera = transform_points(invert_transform(pose), self.target_points)
+        features = self.settings.desired_features
+        if features is None:
+            features = self.camera.project(in_camera, distort=False)
+        return ServoGoal(features, in_camera[:, 2], pose)
+
+    # ------------------------------------------------------------------------------- inputs
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            camera = camera_from_msg(msg)
+        except MalformedMessage as error:
+            self.guard.reject('camera_info', str(error))
+            return
+        self.camera_frame = self.camera_frame or msg.header.frame_id
+        if camera != self.camera:
+            self.camera = camera
+            self._build_controller()
+
+    def _on_features(self, msg: PolygonStamped) -> None:
+        try:
+            stamp = check_stamp(msg.header.stamp, self._now(), self.settings.feature_timeout)
+            points = points_from_polygon(msg, len(self.target_points))
+        except MalformedMessage as error:
+            self.guard.reject('features', str(error))
+            return
+        self.camera_frame = msg.header.frame_id or self.camera_frame
+        self._pair('features', stamp, points)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        try:
+            stamp = check_stamp(msg.header.stamp, self._now(), self.settings.feature_timeout)
+            T = transform_from_pose_msg(msg)
+        except MalformedMessage as error:
+            self.guard.reject('target_pose', str(error))
+            return
+        if np.any(transform_points(T, self.target_points)[:, 2] <= 0.0):
+            self.guard.reject('target_pose', 'a target point is behind the camera')
+            return
+        self._pair('pose', stamp, T)
+
+    def _pair(self, kind: str, stamp: float, value) -> None:
+        """A measurement once the features and the pose of the same image have both arrived."""
+        self._pending[kind] = (stamp, value)
+        features, pose = self._pending['features'], self._pending['pose']
+        if features is not None and pose is not None and features[0] == pose[0]:
+            self.measurement = Measurement(stamp, features[1], pose[1])
+            if self.settings.tick_on_features:
+                self.tick()
+
+    def _on_tracker_status(self, msg: DiagnosticStatus) -> None:
+        if msg.message == 'lost':
+            values = diagnostic_values(msg)
+            try:
+                self.tracker_lost = (float(values.get('stamp', 'nan')), values.get('reason', 'lost'))
+            except ValueError:
+                self.guard.reject('tracker_status', f'stamp {values.get("stamp")!r} is not a number')
+
+    def _on_enable(self, request, response):
+        if request.data and not self.enabled:
+            if self.controller is not None:
+                self.controller.reset()
+            self.state = 'waiting'
+        elif not request.data and self.enabled:
+            self._publish_twist(np.zeros(6))
+        self.enabled = bool(request.data)
+        response.success, response.message = True, 'enabled' if self.enabled else 'disabled'
+        return response
+
+    def _on_capture_goal(self, request, response):
+        problem = self._data_problem(self._now())
+        if problem:
+            response.success, response.message = False, f'no goal captured: {problem}'
+            return response
+        m = self.measurement
+        T_target_camera = invert_transform(m.T_camera_target)
+        depths = transform_points(m.T_camera_target, self.target_points)[:, 2]
+        self.captured_goal = ServoGoal(m.features_px.copy(), depths, T_target_camera)
+        self._refresh_goal()
+        self.state = 'waiting' if self.enabled else 'disabled'
+        response.success, response.message = True, 'goal captured from the image stamped {:.3f}'.format(m.stamp)
+        return response
+
+    # ---------------------------------------------------------------------------------- tick
+    def _data_problem(self, now: float) -> str:
+        """Why no measurement can be used now ('' when one can)."""
+        if self.camera is None:
+            return 'no camera_info yet'
+        if self.measurement is None:
+            return 'no features yet'
+        age = now - self.measurement.stamp
+        if age > self.settings.feature_timeout:
+            return f'newest features are {age:.3f} s old (feature_timeout {self.settings.feature_timeout} s)'
+        if self.tracker_lost is not None and self.tracker_lost[0] > self.measurement.stamp:
+            return f'tracker: {self.tracker_lost[1]}'
+        return ''
+
+    def tick(self) -> None:
+        """One control step: decide the state, command a twist (zero unless servoing), report."""
+        now = self._now()
+        self.tick_count += 1
+        if not self.enabled:
+            self._report('disabled', '', None, now)
+            return
+        twist = np.zeros(6)
+        problem = self._data_problem(now)
+        if self.goal is None and not problem:
+            problem = 'no goal: set scenario or desired_pose, or call ~/capture_goal'
+        if problem:
+            waiting = self.camera is None or self.measurement is None or self.goal is None
+            self._report('waiting' if waiting else 'lost', problem, twist, now)
+            return
+        m = self.measurement
+        errors = self._errors(m)
+        s = self.settings
+        limit = s.converged_feature_px * (RESUME_FACTOR if self.state == 'converged' else 1.0)
+        if errors[0] <= limit and errors[2] <= s.converged_position_m and errors[3] <= s.converged_rotation_deg:
+            self._report('converged', '', twist, now, errors, m.stamp)
+            return
+        depths = transform_points(m.T_camera_target, self.target_points)[:, 2]
+        measurement = ServoMeasurement(m.features_px, depths, invert_transform(m.T_camera_target))
+        out = self.controller.compute(measurement)
+        self.last_solve_time_us = out.solve_time_us
+        state, reason = 'servoing', ''
+        if out.status != 'ok' and s.fallback_to_ibvs and s.config.method != 'ibvs':
+            fallback = make_controller(s.config.replace(method='ibvs'), self.camera)
+            fallback.set_goal(self.goal)
+            reason = f'fallback to ibvs after {out.status}: {out.reason}'
+            out = fallback.compute(measurement)
+        if out.status == 'ok':
+            twist = limit_twist(out.twist, *s.config.velocity_box())
+        else:
+            state, reason = 'fault', f'{out.status}: {out.reason}'
+        self._report(state, reason, twist, now, errors, m.stamp)
+
+    def _errors(self, m: Measurement):
+        """(max, rms feature error px, position error m, rotation error deg) against the goal."""
+        distances = np.linalg.norm(m.features_px - self.goal.features_px, axis=1)
+        position, rotation = pose_errors(invert_transform(m.T_camera_target), self.goal.camera_pose)
+        return float(distances.max()), float(np.sqrt(np.mean(distances ** 2))), position, rotation
+
+    def _publish_twist(self, twist: np.ndarray) -> float:
+        """Publish (in the tool frame with hand_eye) and return the stamp used."""
+        frame = self.camera_frame
+        if self.hand_eye is not None:
+            twist, frame = twist_adjoint(self.hand_eye) @ twist + 0.0, self.tool_frame
+        now = self.get_clock().now()
+        self.twist_pub.publish(twist_msg(twist, now.to_msg(), frame))
+        return now.nanoseconds * 1e-9
+
+    def _report(self, state: str, reason: str, twist: Optional[np.ndarray], now: float, errors=None,
+                features_stamp: float = math.nan) -> None:
+        twist_stamp = math.nan if twist is None else self._publish_twist(twist)
+        if errors is not None:
+            self.last_errors = errors
+        changed = state != self.state or reason != self.reason
+        if changed and state in ('lost', 'fault'):
+            self.get_logger().warning(f'{state}: {reason}')
+        self.state, self.reason = state, reason
+        values = {
+            'reason': reason, 'method': self.settings.config.method, 'tick': self.tick_count,
+            'lambda': self.settings.config.error_reduction_rate, 'alpha': _alpha(self.controller),
+            'feature_error_max_px': self.last_errors[0], 'feature_error_rms_px': self.last_errors[1],
+            'position_error_m': self.last_errors[2], 'rotation_error_deg': self.last_errors[3],
+            'solve_time_us': self.last_solve_time_us,
+            'features_stamp': f'{features_stamp:.9f}', 'twist_stamp': f'{twist_stamp:.9f}'}
+        name = self.get_fully_qualified_name()
+        self.status_pub.publish(diagnostic(name, LEVELS[state], state, values))
+        if changed or now - self.last_diagnostics >= DIAGNOSTICS_PERIOD_S:
+            self.last_diagnostics = now
+            array = DiagnosticArray(status=[diagnostic(name, LEVELS[state], state,
+                                                       {**values, **self.guard.summary()})])
+            array.header.stamp = self.get_clock().now().to_msg()
+            self.diagnostics_pub.publish(array)
+
+
+def _alpha(controller) -> float:
+    alpha = None if controller is None else controller.alpha
+    return math.nan if alpha is None else float(alpha)
+
+
+def _same_goal(a: ServoGoal, b: ServoGoal) -> bool:
+    return all(_same_array(x, y) for x, y in ((a.features_px, b.features_px), (a.depths_m, b.depths_m),
+                                              (a.camera_pose, b.camera_pose)))
+
+
+def _same_array(a, b) -> bool:
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+
+
+def main(args=None):
+    sys.exit(run(VisualServoControllerNode, args))
+
+
+if __name__ == '__main__':
+    main()

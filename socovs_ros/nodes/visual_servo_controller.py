@@ -27,6 +27,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo
 from std_srvs.srv import SetBool, Trigger
 
+import socovs_ros.core.baselines  # noqa: F401  (make_controller imports these lazily: pay at start-up,
+import socovs_ros.core.soco  # noqa: F401       not at the first camera_info)
 from socovs_ros.core.controllers import limit_twist, make_controller
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.interaction import DEPTH_MODES
@@ -381,7 +383,7 @@ class VisualServoControllerNode(Node):
         twist_stamp = math.nan if twist is None else self._publish_twist(twist)
         if errors is not None:
             self.last_errors = errors
-        changed = state != self.state or reason != self.reason
+        changed = state != self.state
         if changed and state in ('lost', 'fault'):
             self.get_logger().warning(f'{state}: {reason}')
         self.state, self.reason = state, reason

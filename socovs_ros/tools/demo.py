@@ -178,6 +178,7 @@ class LoopRecorder:
         self.node.create_subscription(DiagnosticStatus, f'{CONTROLLER}/status', lambda m: self.statuses.append(
             (time.time(), m.message, c.diagnostic_values(m))), reliable)
         self.enable_client = self.node.create_client(SetBool, f'{CONTROLLER}/enable')
+        self.enabled_at = -np.inf          # wall-clock time of the last successful ~/enable call
 
     def spin(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -256,13 +257,18 @@ def loop_parameters(scenario_path: Path, scenario, method: str, extra: Optional[
             CONTROLLER: controller}
 
 
-def build_trajectory(recorder: LoopRecorder, scenario):
-    """The recorded run as a Trajectory sampled at the camera poses (true features from the true pose)."""
+def build_trajectory(recorder: LoopRecorder, scenario, start: float = -np.inf):
+    """The run as a Trajectory sampled at the camera poses, from the last pose before `start` (s).
+
+    Features are the true projections of the target at the true pose, as in the simulator.
+    """
     from socovs_ros.core.pose import invert_transform, transform_points
     from socovs_ros.core.trajectory import Trajectory
-    if not recorder.poses:
-        raise RuntimeError('no camera pose was recorded')
     poses = sorted(recorder.poses, key=lambda p: p[0])
+    first = max([0] + [k for k, p in enumerate(poses) if p[0] <= start])
+    poses = poses[first:]
+    if not poses:
+        raise RuntimeError('no camera pose was recorded')
     times = np.array([p[0] for p in poses])
     twist_times = np.array([t for t, _ in recorder.twists])
     twist_values = np.array([w for _, w in recorder.twists]).reshape(-1, 6)
@@ -292,6 +298,7 @@ def run_loop(recorder: LoopRecorder, processes: NodeProcesses, timeout: float,
 
     if not recorder.spin_until(lambda: data_flowing() or processes.dead(), start_timeout) or processes.dead():
         return 'failed', _start_problem(recorder, processes), 0.0
+    recorder.enabled_at = time.time()
     if not recorder.enable(True):
         return 'failed', f'{CONTROLLER}/enable did not answer', 0.0
     start = time.monotonic()
@@ -326,6 +333,11 @@ def _start_problem(recorder: LoopRecorder, processes: NodeProcesses) -> str:
     missing = [what for what, got in (('controller status', recorder.statuses), ('features', recorder.features),
                                       ('camera poses', recorder.poses)) if not got]
     return f'no {", ".join(missing)} within the start timeout (logs in {processes.log_dir})'
+
+
+def longest_gap(stamps) -> float:
+    """Longest interval between successive stamps (s); 0 for fewer than two."""
+    return float(np.diff(np.sort(stamps)).max()) if len(stamps) > 1 else 0.0
 
 
 def write_summary(out_dir: Path, stem: str, summary: dict) -> List[Path]:
@@ -392,12 +404,14 @@ def main(argv=None) -> int:
         if not recorder.poses:
             print(f'socovs-demo: {status}: {reason}', file=sys.stderr)
             return 1
-        trajectory = build_trajectory(recorder, scenario)
+        trajectory = build_trajectory(recorder, scenario, recorder.enabled_at)
         last = recorder.statuses[-1][2] if recorder.statuses else {}
         summary = {'case': scenario.name, 'method': args.method, 'status': status, 'reason': reason,
                    'controller_ticks': int(last.get('tick', 0)), 'servo_time_s': round(servo_s, 3),
                    'wall_time_s': round(time.monotonic() - wall_start, 3), 'samples': len(trajectory.times),
                    'rate_hz_and_tau': _rate_note(processes.params_file, extra),
+                   'features_received': len(recorder.features),
+                   'longest_features_gap_s': round(longest_gap([t for t, _ in recorder.features]), 4),
                    **trajectory_metrics(trajectory)}
         written = write_summary(out_dir, stem, summary)
         from socovs_ros.tools.plots import plot_trajectory

@@ -1,0 +1,351 @@
+"""visual_servo_controller built in-process: live parameters, services and every safety rule.
+
+The node runs on a SingleThreadedExecutor together with a feeder node that publishes CameraInfo, the
+tracker's features and target pose (the exact projections of the target at a chosen camera pose)
+and records what the controller publishes. Each test has its own ROS domain.
+"""
+import math
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo
+from std_msgs.msg import Header
+from std_srvs.srv import SetBool, Trigger
+
+from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.pose import (invert_transform, transform_from_xyz_rpy_deg, transform_points,
+                                  twist_adjoint)
+from socovs_ros.nodes import conversions as c
+from socovs_ros.nodes.visual_servo_controller import VisualServoControllerNode
+from socovs_ros.tools.demo import private_domain_id, ros_environment
+
+CASE = 'case1_general'
+CAMERA = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
+POINTS = np.array([[0.25, -0.25, 0.0], [0.25, 0.25, 0.0], [-0.25, 0.25, 0.0], [-0.25, -0.25, 0.0]])
+GOAL = transform_from_xyz_rpy_deg([0.0, 0.0, -1.5], [0.0, 0.0, 0.0])       # case1's desired pose
+START = transform_from_xyz_rpy_deg([0.3, -0.2, -2.3], [15.0, -10.0, 45.0])  # case1's initial pose
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Harness:
+    """A controller node with overrides and a feeder/recorder node on one executor and domain."""
+
+    def __init__(self, monkeypatch, **overrides):
+        domain = private_domain_id()
+        for key, value in ros_environment(domain).items():
+            monkeypatch.setenv(key, value)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        params = {'scenario': CASE, 'rate_hz': 50.0, 'start_enabled': True, **overrides}
+        self.node = VisualServoControllerNode(
+            context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.feeder = rclpy.create_node('feeder', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        for n in (self.node, self.feeder):
+            self.executor.add_node(n)
+        f = self.feeder
+        self.info_pub = f.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+        self.features_pub = f.create_publisher(PolygonStamped, 'feature_tracker/features', RELIABLE)
+        self.pose_pub = f.create_publisher(PoseStamped, 'feature_tracker/target_pose', RELIABLE)
+        self.tracker_pub = f.create_publisher(DiagnosticStatus, 'feature_tracker/status', RELIABLE)
+        self.twists, self.statuses, self.diagnostics = [], [], []
+        subscriptions = [
+            f.create_subscription(TwistStamped, 'servo_node/delta_twist_cmds', self.twists.append, RELIABLE),
+            f.create_subscription(DiagnosticStatus, 'visual_servo_controller/status', self.statuses.append,
+                                  RELIABLE),
+            f.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append, RELIABLE)]
+        self.enable_client = f.create_client(SetBool, 'visual_servo_controller/enable')
+        self.capture_client = f.create_client(Trigger, 'visual_servo_controller/capture_goal')
+        publishers = [self.info_pub, self.features_pub, self.pose_pub, self.tracker_pub]
+        for _ in range(500):   # discovery, at most 5 s
+            if all(p.get_subscription_count() for p in publishers) and \
+                    all(s.get_publisher_count() for s in subscriptions):
+                break
+            self.executor.spin_once(timeout_sec=0.01)
+        self.twists.clear()
+        self.statuses.clear()
+        self.diagnostics.clear()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.feeder.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def header(self, age: float = 0.0) -> Header:
+        stamp = self.feeder.get_clock().now().nanoseconds * 1e-9 - age
+        return Header(stamp=c.seconds_to_stamp(stamp), frame_id='camera_optical_frame')
+
+    def publish_camera(self, camera: PinholeCamera = CAMERA):
+        self.info_pub.publish(c.camera_to_msg(camera, self.header()))
+
+    def publish_view(self, T_target_camera, age: float = 0.0, features=None, pose=True):
+        """The features and target pose of a camera at T_target_camera, stamped `age` s ago."""
+        header = self.header(age)
+        T_camera_target = invert_transform(T_target_camera)
+        if features is None:
+            features = CAMERA.project(transform_points(T_camera_target, POINTS))
+        self.features_pub.publish(c.polygon_from_points(features, header))
+        if pose:
+            self.pose_pub.publish(c.pose_msg_from_transform(T_camera_target, header))
+
+    def spin(self, seconds: float):
+        end = self.feeder.get_clock().now().nanoseconds * 1e-9 + seconds
+        while self.feeder.get_clock().now().nanoseconds * 1e-9 < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def feed(self, T_target_camera, seconds: float, **kwargs):
+        """Publish camera_info and the view every 20 ms for `seconds`."""
+        end = self.feeder.get_clock().now().nanoseconds * 1e-9 + seconds
+        while self.feeder.get_clock().now().nanoseconds * 1e-9 < end:
+            self.publish_camera()
+            self.publish_view(T_target_camera, **kwargs)
+            self.spin(0.02)
+
+    def call(self, client, request):
+        assert client.wait_for_service(timeout_sec=5.0)
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=5.0)
+        return future.result()
+
+    def set(self, **values):
+        """Set parameters as `ros2 param set` would (through the node's parameter callbacks)."""
+        return self.node.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+
+    def state(self) -> str:
+        return self.statuses[-1].message
+
+    def values(self) -> dict:
+        return c.diagnostic_values(self.statuses[-1])
+
+    def twist_array(self, since: int = 0) -> np.ndarray:
+        return np.array([c.twist_from_msg(m) for m in self.twists[since:]]).reshape(-1, 6)
+
+
+@pytest.fixture
+def harness(monkeypatch):
+    made = []
+
+    def make(**overrides):
+        made.append(Harness(monkeypatch, **overrides))
+        return made[-1]
+    yield make
+    for h in made:
+        h.close()
+
+
+# ------------------------------------------------------------------------------------- parameters
+def test_invalid_parameters_are_rejected_with_their_reason_and_change_nothing(harness):
+    h = harness()
+    before = h.node.settings.config
+    cases = {'lambda': (1.0, 'lambda: must lie in (0, 1)'),
+             'alpha': (-0.5, 'alpha: must be >= 0, or -1'),
+             'gain': (0.0, 'gain: must be a positive number'),
+             'method': ('mpc', 'method: expected one of soco, ibvs, pbvs'),
+             'depth_mode': ('guess', 'depth_mode: expected one of'),
+             'image_bounds': ([500.0, 10.0, 10.0, 500.0], 'image_bounds: min must be below max'),
+             'axis_mask': ([True, False], 'axis_mask: expected 6'),
+             'desired_features': ([1.0, 2.0, 3.0], 'desired_features: expected 8 numbers'),
+             'desired_pose': ([0.0, 0.0, -1.0], 'desired_pose: expected [x, y, z'),
+             'rate_hz': (0.0, 'out of range'),
+             'twist_topic': ('other', 'read-only'),
+             'scenario': ('case3_rot180', 'read-only')}
+    for name, (value, reason) in cases.items():
+        result, = h.set(**{name: value})
+        assert not result.successful, name
+        assert reason in result.reason, (name, result.reason)
+    assert h.node.settings.config == before
+
+
+def test_valid_parameters_take_effect_at_the_next_tick(harness):
+    h = harness(method='soco')
+    results = h.set(**{'lambda': 0.9, 'rate_hz': 20.0, 'linear_velocity_limit': 0.05,
+                       'image_bounds': [10.0, 10.0, 500.0, 500.0], 'axis_mask': [True] * 4 + [False, True]})
+    assert all(r.successful for r in results)
+    config = h.node.settings.config
+    assert config.error_reduction_rate == 0.9 and config.dt == pytest.approx(0.05)
+    assert config.linear_velocity_limit == 0.05 and config.image_bounds == (10.0, 10.0, 500.0, 500.0)
+    assert config.axis_mask == (True, True, True, True, False, True)
+    assert h.node.timer.timer_period_ns == 50_000_000
+    # the time constant makes the decay per second independent of rate_hz
+    h.set(convergence_time_constant=2.0)
+    lam20 = h.node.settings.config.error_reduction_rate
+    h.set(rate_hz=40.0)
+    lam40 = h.node.settings.config.error_reduction_rate
+    assert lam20 == pytest.approx(math.exp(-0.05 / 2.0)) and lam40 == pytest.approx(math.exp(-0.025 / 2.0))
+    assert lam20 ** 20 == pytest.approx(lam40 ** 40)
+    assert h.node.settings.config.gain == pytest.approx(1.0 - lam40)
+    # the method can change live: a new controller of that kind serves the next tick
+    h.feed(START, 0.2)
+    h.set(method='ibvs')
+    h.feed(START, 0.2)
+    assert type(h.node.controller).__name__ == 'IbvsController' and h.values()['method'] == 'ibvs'
+
+
+def test_parameters_the_node_does_not_own_are_accepted(harness):
+    h = harness()
+    result, = h.set(use_sim_time=False)
+    assert result.successful
+    assert h.node.params._validate([Parameter('someone_elses', value=3)]) == SetParametersResult(successful=True)
+
+
+def test_a_bad_override_at_start_up_is_a_one_line_config_error(monkeypatch):
+    from socovs_ros.core.errors import ConfigError
+    with pytest.raises(ConfigError, match=r"^lambda: must lie in \(0, 1\)"):
+        Harness(monkeypatch, **{'lambda': 1.0})
+
+
+# ------------------------------------------------------------------------------------------ safety
+def test_no_motion_until_enabled_then_servoing_then_disabled_stops(harness):
+    h = harness(start_enabled=False)
+    h.feed(START, 0.3)
+    assert h.state() == 'disabled' and h.twists == []
+    assert h.call(h.enable_client, SetBool.Request(data=True)).success
+    h.feed(START, 0.3)
+    assert h.state() == 'servoing'
+    moving = h.twist_array()
+    assert np.abs(moving).max() > 1e-3
+    assert h.call(h.enable_client, SetBool.Request(data=False)).success
+    h.spin(0.1)
+    assert np.all(h.twist_array()[-1] == 0.0)    # one zero twist at the transition ...
+    count = len(h.twists)
+    h.feed(START, 0.3)
+    assert h.state() == 'disabled' and len(h.twists) == count   # ... then silence
+
+
+def test_stale_features_stop_the_robot_within_the_feature_timeout(harness):
+    h = harness(feature_timeout=0.2)
+    h.feed(START, 0.3)
+    assert h.state() == 'servoing'
+    count = len(h.twists)
+    h.spin(0.35)   # no more features
+    assert h.state() == 'lost' and 'old' in h.values()['reason']
+    stamps = [c.stamp_to_seconds(m.header.stamp) for m in h.twists[count:]]
+    zeros = [t for t, w in zip(stamps, h.twist_array(count)) if not np.any(w)]
+    nonzero = [t for t, w in zip(stamps, h.twist_array(count)) if np.any(w)]
+    assert zeros and np.all(h.twist_array(count)[-1] == 0.0)
+    newest_features = h.node.measurement.stamp
+    assert max(nonzero, default=newest_features) <= newest_features + 0.2 + 1e-3
+
+
+def test_tracker_lost_stops_at_once(harness):
+    h = harness()
+    h.feed(START, 0.2)
+    stamp = h.node.get_clock().now().nanoseconds * 1e-9
+    h.tracker_pub.publish(c.diagnostic('feature_tracker', DiagnosticStatus.WARN, 'lost',
+                                       {'stamp': f'{stamp:.9f}', 'reason': 'lost: 1 of 4 dots lost'}))
+    h.spin(0.1)
+    assert h.state() == 'lost' and '1 of 4 dots lost' in h.values()['reason']
+    assert np.all(h.twist_array()[-1] == 0.0)
+
+
+@pytest.mark.parametrize('bad', ['three_points', 'nan', 'future', 'far_past', 'no_pose'])
+def test_malformed_features_are_counted_and_never_move_the_robot(harness, bad):
+    h = harness()
+    uv = CAMERA.project(transform_points(invert_transform(START), POINTS))
+    kwargs = {'three_points': {'features': uv[:3]}, 'nan': {'features': np.where([[0, 0], [1, 0], [0, 0], [0, 0]],
+                                                                                 np.nan, uv)},
+              'future': {'age': -1.0}, 'far_past': {'age': 5.0}, 'no_pose': {'pose': False}}[bad]
+    h.feed(START, 0.3, **kwargs)
+    assert h.state() == 'waiting'
+    assert not np.any(h.twist_array())
+    if bad != 'no_pose':
+        assert h.node.guard.counts['features'] > 0
+    diagnostics = c.diagnostic_values(h.diagnostics[-1].status[0])
+    assert bad == 'no_pose' or int(diagnostics['rejected_features']) > 0
+
+
+def test_camera_info_with_zero_focal_length_is_rejected(harness):
+    h = harness()
+    bad = c.camera_to_msg(CAMERA, h.header())
+    bad.k[0] = 0.0
+    for _ in range(5):
+        h.info_pub.publish(bad)
+        h.publish_view(START)
+        h.spin(0.02)
+    assert h.node.camera is None and h.node.guard.counts['camera_info'] > 0
+    assert h.state() == 'waiting' and 'camera_info' in h.values()['reason']
+    assert not np.any(h.twist_array())
+
+
+def test_solver_failure_is_a_fault_with_zero_twist_or_an_ibvs_fallback(harness):
+    # looking at the target from the side: pitch 90 deg makes T (eq. 2.7) singular for SOCO
+    side = transform_from_xyz_rpy_deg([-1.5, 0.0, 0.0], [0.0, 90.0, 0.0])
+    h = harness()
+    h.feed(side, 0.3)
+    assert h.state() == 'fault' and 'singular' in h.values()['reason']
+    assert not np.any(h.twist_array())
+    assert h.diagnostics[-1].status[0].level == DiagnosticStatus.ERROR
+    h2 = harness(fallback_to_ibvs=True)
+    h2.feed(side, 0.3)
+    assert h2.state() == 'servoing' and 'fallback to ibvs' in h2.values()['reason']
+    assert np.abs(h2.twist_array()[-1]).max() > 0
+
+
+@pytest.mark.parametrize('method, limits', [('ibvs', (0.02, 0.05)), ('pbvs', (0.02, 0.05)),
+                                            ('soco', (0.1, 0.3))])
+def test_velocity_limits_and_the_axis_mask_always_hold(harness, method, limits):
+    # SOCO must reduce the error by 1 - λ per tick: λ close to 1 keeps it feasible under tight limits
+    h = harness(method=method, linear_velocity_limit=limits[0], angular_velocity_limit=limits[1],
+                axis_mask=[True, True, True, True, False, True], **{'lambda': 0.999})
+    h.feed(START, 0.5)
+    twists = h.twist_array()
+    assert len(twists) > 5 and h.state() == 'servoing'
+    assert np.abs(twists[:, :3]).max() <= limits[0] + 1e-12 and np.abs(twists[:, 3:]).max() <= limits[1] + 1e-12
+    assert np.all(twists[:, 4] == 0.0)
+    assert np.abs(twists).max() > (0.5 * limits[0] if method != "soco" else 1e-3)  # SOCO moves at rate λ
+
+
+def test_converged_at_the_goal_with_zero_twist_and_capture_goal(harness):
+    h = harness()
+    h.feed(GOAL, 0.3)
+    assert h.state() == 'converged' and not np.any(h.twist_array())
+    # teaching by showing: the current view becomes the goal
+    elsewhere = transform_from_xyz_rpy_deg([0.1, 0.0, -1.8], [0.0, 0.0, 10.0])
+    h.feed(elsewhere, 0.2)
+    assert h.state() == 'servoing'
+    assert h.call(h.capture_client, Trigger.Request()).success
+    h.feed(elsewhere, 0.3)
+    assert h.state() == 'converged' and float(h.values()['feature_error_max_px']) < 1e-6
+    # a new desired pose parameter replaces the captured goal
+    h.set(desired_pose=[0.0, 0.0, -1.5, 0.0, 0.0, 0.0])
+    h.feed(elsewhere, 0.2)
+    assert h.state() == 'servoing'
+
+
+def test_capture_goal_fails_without_fresh_features(harness):
+    h = harness()
+    response = h.call(h.capture_client, Trigger.Request())
+    assert not response.success and 'no goal captured' in response.message
+
+
+def test_hand_eye_publishes_the_twist_in_the_tool_frame(harness):
+    hand_eye = [0.0, 0.05, 0.1, 0.0, 0.0, 90.0]
+    plain, tool = harness(), harness(hand_eye=hand_eye, tool_frame='crs_tool')
+    for h in (plain, tool):
+        h.feed(START, 0.2)
+    assert plain.twists[-1].header.frame_id == 'camera_optical_frame'
+    assert tool.twists[-1].header.frame_id == 'crs_tool'
+    # the same (deterministic) first twist, re-expressed by the adjoint of T_tool_camera
+    T_tool_camera = transform_from_xyz_rpy_deg(hand_eye[:3], hand_eye[3:])
+    np.testing.assert_allclose(c.twist_from_msg(tool.twists[0]),
+                               twist_adjoint(T_tool_camera) @ c.twist_from_msg(plain.twists[0]), atol=1e-9)
+
+
+def test_status_reports_errors_and_the_answered_features_stamp(harness):
+    h = harness()
+    h.feed(START, 0.2)
+    values = h.values()
+    assert h.state() == 'servoing'
+    assert float(values['feature_error_max_px']) > 100 and float(values['position_error_m']) > 0.5
+    features_stamp, twist_stamp = float(values['features_stamp']), float(values['twist_stamp'])
+    assert 0.0 <= twist_stamp - features_stamp < 1.0
+    assert twist_stamp == pytest.approx(c.stamp_to_seconds(h.twists[-1].header.stamp), abs=1e-6)
+    assert float(values['solve_time_us']) > 0 and float(values['alpha']) > 0

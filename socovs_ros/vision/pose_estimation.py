@@ -1,4 +1,10 @@
-"""Target pose from image points: solvePnP (IPPE for planar targets, SQPnP otherwise)."""
+"""Target pose from image points: solvePnP (IPPE for planar targets, SQPnP otherwise) or a homography.
+
+Methods: 'auto' (IPPE if the target is planar, else SQPnP), 'ippe', 'homography' (decomposition of
+the plane-to-image homography, as the paper's PBVS does), 'sqpnp', 'iterative' (Levenberg-Marquardt
+from the previous pose, or from SQPnP without one). Every method but 'homography' ends with a
+Levenberg-Marquardt refinement of the chosen solution's reprojection error.
+"""
 from dataclasses import dataclass
 from typing import Optional
 
@@ -6,7 +12,13 @@ import cv2
 import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
-from socovs_ros.core.pose import transform, transform_points
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import invert_transform, theta_u, transform, transform_points
+
+POSE_METHODS = ('auto', 'ippe', 'homography', 'sqpnp', 'iterative')
+#: IPPE's two solutions count as equally good (then continuity decides) when the second one's RMS
+#: reprojection error is below 2 × the first one's + this many pixels.
+IPPE_AMBIGUITY_PX = 0.1
 
 
 @dataclass
@@ -24,24 +36,116 @@ def is_planar(points: np.ndarray, tol: float = 1e-6) -> bool:
     return np.linalg.svd(centred, compute_uv=False)[-1] <= tol * max(1.0, np.abs(centred).max())
 
 
+def plane_frame(points: np.ndarray) -> np.ndarray:
+    """T_target_plane: origin at the centroid of coplanar points (n, 3), z along their normal."""
+    centroid = points.mean(axis=0)
+    axes = np.linalg.svd(points - centroid)[2]
+    R = axes.T
+    if np.linalg.det(R) < 0:
+        R[:, 2] = -R[:, 2]
+    return transform(R, centroid)
+
+
+def _evaluate(T: np.ndarray, model: np.ndarray, image: np.ndarray, camera: PinholeCamera):
+    """Depths (n,) of the model points and their RMS reprojection error (px) for a pose."""
+    p = model @ T[:3, :3].T + T[:3, 3]
+    uv = p[:, :2] / p[:, 2:3] * (camera.fx, camera.fy) + (camera.cx, camera.cy)
+    return p[:, 2], float(np.sqrt(np.mean(np.sum((uv - image) ** 2, axis=1))))
+
+
+def _pose_from_homography(model: np.ndarray, image: np.ndarray, camera: PinholeCamera):
+    """Pose of a planar target from the homography of its plane (Zhang's decomposition)."""
+    T_target_plane = plane_frame(model)
+    plane_xy = transform_points(invert_transform(T_target_plane), model)[:, :2]
+    H, _ = cv2.findHomography(plane_xy, camera.pixel_to_normalized(image), 0)
+    if H is None:
+        return []
+    scale = 2.0 / (np.linalg.norm(H[:, 0]) + np.linalg.norm(H[:, 1]))
+    if H[2, 2] < 0:     # the plane's origin must be in front of the camera
+        scale = -scale
+    r1, r2, t = H[:, 0] * scale, H[:, 1] * scale, H[:, 2] * scale
+    U, _, Vt = np.linalg.svd(np.column_stack((r1, r2, np.cross(r1, r2))))
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return [transform(R, t) @ invert_transform(T_target_plane)]
+
+
+def _candidates(model, image, camera, method, previous):
+    """Pose candidates (4x4) of a method, before refinement."""
+    K = camera.matrix
+    obj, img = model.reshape(-1, 1, 3), image.reshape(-1, 1, 2)
+    if method == 'homography':
+        return _pose_from_homography(model, image, camera)
+    if method == 'iterative' and previous is not None:
+        rvec = cv2.Rodrigues(previous[:3, :3])[0]
+        ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, rvec, previous[:3, 3].reshape(3, 1).copy(),
+                                      useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+        return [transform(cv2.Rodrigues(rvec)[0], tvec.reshape(3))] if ok else []
+    flag = cv2.SOLVEPNP_IPPE if method == 'ippe' else cv2.SOLVEPNP_SQPNP
+    try:
+        ok, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, K, None, flags=flag)
+    except cv2.error:
+        return []
+    return [transform(cv2.Rodrigues(r)[0], t.reshape(3)) for r, t in zip(rvecs, tvecs)] if ok else []
+
+
+def _refine(T: np.ndarray, model, image, camera) -> np.ndarray:
+    rvec, tvec = cv2.Rodrigues(T[:3, :3])[0], T[:3, 3].reshape(3, 1).copy()
+    rvec, tvec = cv2.solvePnPRefineLM(model.reshape(-1, 1, 3), image.reshape(-1, 1, 2), camera.matrix,
+                                      None, rvec, tvec)
+    return transform(cv2.Rodrigues(rvec)[0], tvec.reshape(3))
+
+
+def _inputs(points_px, target_points):
+    image = np.ascontiguousarray(points_px, dtype=np.float64).reshape(-1, 2)
+    model = np.ascontiguousarray(target_points, dtype=np.float64).reshape(-1, 3)
+    usable = image.shape[0] >= 4 and image.shape[0] == model.shape[0] and np.all(np.isfinite(image))
+    return image, model, usable
+
+
 def estimate_pose(points_px: np.ndarray, target_points: np.ndarray, camera: PinholeCamera,
-                  previous: Optional[np.ndarray] = None) -> Optional[PoseEstimate]:
-    """Pose of the target from undistorted pixel points in target order; None if it cannot be estimated."""
-    image = np.ascontiguousarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
-    model = np.ascontiguousarray(target_points, dtype=np.float64).reshape(-1, 1, 3)
-    if image.shape[0] < 4 or not np.all(np.isfinite(image)):
+                  previous: Optional[np.ndarray] = None, method: str = 'auto',
+                  planar: Optional[bool] = None) -> Optional[PoseEstimate]:
+    """Pose of the target from undistorted pixel points in target order; None if it cannot be estimated.
+
+    `previous` (T_camera_target of the last frame) resolves IPPE's two-fold ambiguity when both
+    solutions reproject about equally well, and starts the 'iterative' method. `planar`: whether
+    the target points are coplanar (None: find out).
+    """
+    if method not in POSE_METHODS:
+        raise ConfigError(f'pose method: expected one of {", ".join(POSE_METHODS)}, got {method!r}')
+    image, model, usable = _inputs(points_px, target_points)
+    if not usable:
         return None
-    flag = cv2.SOLVEPNP_IPPE if is_planar(model.reshape(-1, 3)) else cv2.SOLVEPNP_SQPNP
-    ok, rvecs, tvecs, errors = cv2.solvePnPGeneric(model, image, camera.matrix, None, flags=flag)
-    if not ok or len(rvecs) == 0:
+    planar = is_planar(model) if planar is None else planar
+    if method == 'auto':
+        method = 'ippe' if planar else 'sqpnp'
+    if method in ('ippe', 'homography') and not planar:
+        raise ConfigError(f'pose method: {method} needs coplanar target points')
+    candidates = []
+    for T in _candidates(model, image, camera, method, previous):
+        depths, error = _evaluate(T, model, image, camera)
+        if np.all(depths > 0):
+            candidates.append((error, T))
+    if not candidates:
         return None
-    candidates = [transform(cv2.Rodrigues(r)[0], t.reshape(3)) for r, t in zip(rvecs, tvecs)]
-    costs = [float(e) for e in np.asarray(errors).reshape(-1)]
-    if previous is not None and len(candidates) > 1 and abs(costs[0] - costs[1]) < 0.1:
-        # nearly equal reprojection: keep the solution continuous with the previous pose
-        costs = [np.linalg.norm(c[:3, :3] - previous[:3, :3]) for c in candidates]
-    best = candidates[int(np.argmin(costs))]
-    depths = transform_points(best, model.reshape(-1, 3))[:, 2]
-    projected = camera.project(transform_points(best, model.reshape(-1, 3)), distort=False)
-    rms = float(np.sqrt(np.mean(np.sum((projected - image.reshape(-1, 2)) ** 2, axis=1))))
-    return PoseEstimate(best, depths, rms)
+    candidates.sort(key=lambda c: c[0])
+    best = candidates[0][1]
+    if previous is not None and len(candidates) > 1 and \
+            candidates[1][0] < 2.0 * candidates[0][0] + IPPE_AMBIGUITY_PX:
+        # both reproject about equally well: keep the solution continuous with the previous pose
+        second = candidates[1][1]
+        change = [np.linalg.norm(theta_u(previous[:3, :3].T @ T[:3, :3])) for T in (best, second)]
+        best = best if change[0] <= change[1] else second
+    if method != 'homography':
+        best = _refine(best, model, image, camera)
+    return PoseEstimate(best, *_evaluate(best, model, image, camera))
+
+
+def refine_pose(points_px: np.ndarray, target_points: np.ndarray, camera: PinholeCamera,
+                T_camera_target: np.ndarray) -> Optional[PoseEstimate]:
+    """Levenberg-Marquardt refinement of a pose for new image points; None if they are unusable."""
+    image, model, usable = _inputs(points_px, target_points)
+    if not usable:
+        return None
+    best = _refine(T_camera_target, model, image, camera)
+    return PoseEstimate(best, *_evaluate(best, model, image, camera))

@@ -1,0 +1,81 @@
+"""Camera calibration files in the ROS camera_calibration YAML format -> PinholeCamera.
+
+Fields: image_width, image_height, camera_name, camera_matrix {rows, cols, data}, distortion_model,
+distortion_coefficients {rows, cols, data}, rectification_matrix, projection_matrix. A monocular
+camera is assumed: the intrinsics are K and the plumb_bob coefficients; R and P are checked for shape
+only.
+"""
+import numpy as np
+import yaml
+
+from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.errors import ConfigError
+
+DISTORTION_MODELS = ('plumb_bob', 'none', '')
+
+
+def camera_from_calibration(width, height, K, D, distortion_model: str = 'plumb_bob',
+                            where: str = 'camera_info') -> PinholeCamera:
+    """A PinholeCamera from the fields of a calibration (also those of a sensor_msgs/CameraInfo)."""
+    if distortion_model not in DISTORTION_MODELS:
+        raise ConfigError(f'{where}: distortion_model: only plumb_bob is supported, got {distortion_model!r}')
+    K = np.asarray(K, dtype=float).reshape(-1)
+    D = np.asarray(D, dtype=float).reshape(-1)
+    if K.size != 9:
+        raise ConfigError(f'{where}: camera_matrix: expected 9 values, got {K.size}')
+    if K[1] != 0.0 or K[3] != 0.0 or K[6] != 0.0 or K[7] != 0.0 or K[8] != 1.0:
+        raise ConfigError(f'{where}: camera_matrix: expected [fx, 0, cx, 0, fy, cy, 0, 0, 1] (no skew)')
+    if D.size not in (0, 4, 5):
+        raise ConfigError(f'{where}: distortion_coefficients: expected 5 plumb_bob values, got {D.size}')
+    try:
+        return PinholeCamera(int(width), int(height), float(K[0]), float(K[4]), float(K[2]), float(K[5]),
+                             tuple(float(d) for d in D))
+    except ConfigError as error:
+        raise ConfigError(f'{where}: {error}') from None
+
+
+def _matrix(data: dict, key: str, shape: tuple, where: str, required: bool = True):
+    if key not in data:
+        if required:
+            raise ConfigError(f'{where}: {key}: missing')
+        return None
+    value = data[key]
+    if not isinstance(value, dict) or 'data' not in value:
+        raise ConfigError(f'{where}: {key}: expected a mapping {{rows, cols, data}}')
+    try:
+        array = np.asarray(value['data'], dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError(f'{where}: {key}: data must be numbers') from None
+    rows, cols = value.get('rows', shape[0]), value.get('cols', shape[1])
+    if shape[0] is not None and (rows, cols) != shape:
+        raise ConfigError(f'{where}: {key}: expected {shape[0]}x{shape[1]}, got {rows}x{cols}')
+    if not isinstance(rows, int) or not isinstance(cols, int) or array.size != rows * cols:
+        raise ConfigError(f'{where}: {key}: data has {array.size} values for {rows}x{cols}')
+    if not np.all(np.isfinite(array)):
+        raise ConfigError(f'{where}: {key}: every value must be finite')
+    return array
+
+
+def load_camera_info(path) -> PinholeCamera:
+    """Read a ROS camera_calibration YAML file; ConfigError with one line naming the bad field."""
+    try:
+        with open(path, encoding='utf-8') as stream:
+            data = yaml.safe_load(stream)
+    except OSError as error:
+        raise ConfigError(f'{path}: cannot read camera info ({error.strerror})') from None
+    except yaml.YAMLError:
+        raise ConfigError(f'{path}: not valid YAML') from None
+    if not isinstance(data, dict):
+        raise ConfigError(f'{path}: expected a ROS camera_calibration mapping (image_width, camera_matrix, ...)')
+    for key in ('image_width', 'image_height'):
+        if key not in data:
+            raise ConfigError(f'{path}: {key}: missing')
+        if isinstance(data[key], bool) or not isinstance(data[key], int):
+            raise ConfigError(f'{path}: {key}: expected an integer, got {data[key]!r}')
+    K = _matrix(data, 'camera_matrix', (3, 3), path)
+    D = _matrix(data, 'distortion_coefficients', (None, None), path, required=False)
+    _matrix(data, 'rectification_matrix', (3, 3), path, required=False)
+    _matrix(data, 'projection_matrix', (3, 4), path, required=False)
+    model = data.get('distortion_model', 'plumb_bob' if D is not None and D.size else 'none')
+    return camera_from_calibration(data['image_width'], data['image_height'], K,
+                                   D if D is not None else [], model, where=str(path))

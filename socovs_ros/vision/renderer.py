@@ -1,0 +1,206 @@
+"""Synthetic camera images of a dot target, with the ground truth of every image.
+
+Each dot is the exact image of a circle (the conic of `projected_circle`), drawn with analytic
+anti-aliasing: a pixel's coverage is the area of the unit pixel square on the inside of the tangent
+line of the ellipse boundary (the edge's signed distance and direction, computed in the distorted
+image through the Jacobian of the undistortion map). Lens distortion (plumb_bob) is rendered by
+inverse-mapping every pixel of a dot's bounding box to undistorted coordinates. The scene is
+radiometric: image = lighting × reflectance, blurred, plus Gaussian noise, clipped to 8 bits; pixels
+outside the image are simply not seen. The background (lighting, texture, blur) is cached, so a
+frame costs the dots' bounding boxes and the noise.
+"""
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import transform_points
+from socovs_ros.vision.projected_circle import circle_boundaries, circle_conics
+from socovs_ros.vision.target import DotTarget
+
+ENCODINGS = ('mono8', 'bgr8')
+#: Default grey levels (background, dot) for each polarity.
+DEFAULT_LEVELS = {'dark_on_light': (200.0, 40.0), 'light_on_dark': (40.0, 220.0)}
+_CACHE_SIZE = 8
+_cache = OrderedDict()
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """How the scene looks. Grey levels are those of the print under unit lighting."""
+
+    encoding: str = 'mono8'
+    background_level: Optional[float] = None   # None: 200 dark_on_light, 40 light_on_dark
+    dot_level: Optional[float] = None          # None: 40 dark_on_light, 220 light_on_dark
+    texture_amplitude: float = 0.0             # relative std of the background's reflectance
+    texture_scale_px: float = 6.0              # correlation length of the texture
+    lighting_gradient: float = 0.0             # relative change of the lighting across the image width
+    lighting_direction_deg: float = 0.0        # direction of the gradient in the image (0: along +u)
+    noise_sigma: float = 0.0                   # Gaussian noise, grey levels
+    blur_sigma: float = 0.0                    # Gaussian blur (defocus), pixels
+    seed: Optional[int] = None                 # noise realisation; None: a new one every call
+
+    def levels(self, polarity: str) -> tuple:
+        background, dot = DEFAULT_LEVELS[polarity]
+        return (background if self.background_level is None else float(self.background_level),
+                dot if self.dot_level is None else float(self.dot_level))
+
+    def validate(self) -> 'RenderOptions':
+        if self.encoding not in ENCODINGS:
+            raise ConfigError(f'encoding: expected one of {", ".join(ENCODINGS)}, got {self.encoding!r}')
+        for name in ('texture_amplitude', 'noise_sigma', 'blur_sigma', 'lighting_gradient'):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                raise ConfigError(f'{name}: must be a number >= 0, got {value!r}')
+        if not self.texture_scale_px > 0:
+            raise ConfigError(f'texture_scale_px: must be positive, got {self.texture_scale_px!r}')
+        if self.lighting_gradient >= 2.0:
+            raise ConfigError('lighting_gradient: must be below 2 (the lighting would turn negative)')
+        return self
+
+
+@dataclass
+class RenderedImage:
+    """An image and its ground truth."""
+
+    image: np.ndarray                   # (H, W) mono8 or (H, W, 3) bgr8, uint8
+    centres_px: np.ndarray              # (n, 2) projected dot centres as they appear in the (distorted) image
+    centres_undistorted_px: np.ndarray  # (n, 2) the same without lens distortion
+    visible: np.ndarray                 # (n,) bool: the whole dot is in front of the camera and in the image
+    T_camera_target: np.ndarray         # 4x4
+
+
+def _cached(key, build):
+    if key not in _cache:
+        _cache[key] = build()
+        if len(_cache) > _CACHE_SIZE:
+            _cache.popitem(last=False)
+    return _cache[key]
+
+
+def _undistortion_map(camera: PinholeCamera) -> np.ndarray:
+    """Undistorted pixel coordinates (H, W, 2) of every pixel centre of the distorted image."""
+    u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
+    pixels = np.stack((u, v), axis=-1).reshape(-1, 1, 2)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-12)
+    undistorted = cv2.undistortPoints(pixels, camera.matrix, np.asarray(camera.distortion), None,
+                                      camera.matrix, criteria)
+    return undistorted.reshape(camera.height, camera.width, 2)
+
+
+def _background(width: int, height: int, options: RenderOptions, level: float) -> dict:
+    """Lighting L (H, W), background radiance L·ρ_bg, and its blurred version."""
+    u, v = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
+    angle = np.radians(options.lighting_direction_deg)
+    along = u * np.cos(angle) + v * np.sin(angle)
+    lighting = 1.0 + options.lighting_gradient * (along - along.mean()) / width
+    reflectance = np.full((height, width), level, dtype=np.float32)
+    if options.texture_amplitude > 0:
+        texture = cv2.GaussianBlur(np.random.default_rng(1).standard_normal((height, width)).astype(np.float32),
+                                   (0, 0), options.texture_scale_px)
+        reflectance *= 1.0 + options.texture_amplitude * texture / texture.std()
+    radiance = lighting * reflectance
+    blurred = cv2.GaussianBlur(radiance, (0, 0), options.blur_sigma) if options.blur_sigma > 0 else radiance
+    return {'lighting': lighting, 'radiance': radiance, 'blurred': blurred}
+
+
+def _noise_field(width: int, height: int) -> np.ndarray:
+    """Unit Gaussian noise, twice the image size: each frame uses a random window of it."""
+    return np.random.default_rng(2).standard_normal((2 * height, 2 * width), dtype=np.float32)
+
+
+def pixel_coverage(distance: np.ndarray, nx: np.ndarray, ny: np.ndarray) -> np.ndarray:
+    """Area of a unit pixel inside a straight edge at signed `distance` (> 0 outside) from its centre.
+
+    (nx, ny) is the edge's unit normal. The pixel's extent along the normal is the sum of two uniform
+    variables of widths |nx| and |ny|, so the area is the CDF of their trapezoidal density at -distance.
+    """
+    a = np.maximum(np.abs(nx), np.abs(ny))
+    b = np.maximum(np.minimum(np.abs(nx), np.abs(ny)), 1e-9)
+    h, k, t = (a + b) / 2, (a - b) / 2, -distance
+    ramp_up = (t + h) ** 2 / (2 * a * b)
+    flat = b / (2 * a) + (t + k) / a
+    ramp_down = 1.0 - (h - t) ** 2 / (2 * a * b)
+    coverage = np.where(t < -k, ramp_up, np.where(t <= k, flat, ramp_down))
+    return np.where(t <= -h, 0.0, np.where(t >= h, 1.0, coverage))
+
+
+def _dot_coverage(conic: np.ndarray, x0: int, y0: int, x1: int, y1: int, umap: Optional[np.ndarray]):
+    """Coverage (y1 - y0, x1 - x0) of pixels by the ellipse `conic` (undistorted pixels)."""
+    if umap is None:
+        u, v = np.meshgrid(np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64))
+        du_dx = dv_dy = 1.0
+        du_dy = dv_dx = 0.0
+    else:
+        # one pixel of margin for the Jacobian's central differences
+        xa, ya = max(x0 - 1, 0), max(y0 - 1, 0)
+        window = umap[ya:min(y1 + 1, umap.shape[0]), xa:min(x1 + 1, umap.shape[1])]
+        du_dy, du_dx = np.gradient(window[..., 0])
+        dv_dy, dv_dx = np.gradient(window[..., 1])
+        inner = (slice(y0 - ya, y0 - ya + y1 - y0), slice(x0 - xa, x0 - xa + x1 - x0))
+        u, v = window[inner + (0,)], window[inner + (1,)]
+        du_dx, du_dy, dv_dx, dv_dy = du_dx[inner], du_dy[inner], dv_dx[inner], dv_dy[inner]
+    (a, b, d), (_, c, e), (_, _, f) = conic
+    q = a * u * u + 2 * b * u * v + c * v * v + 2 * d * u + 2 * e * v + f
+    gu, gv = 2 * (a * u + b * v + d), 2 * (b * u + c * v + e)
+    gx, gy = gu * du_dx + gv * dv_dx, gu * du_dy + gv * dv_dy
+    norm = np.maximum(np.hypot(gx, gy), 1e-12)
+    return pixel_coverage(q / norm, gx / norm, gy / norm)
+
+
+def render_target(camera: PinholeCamera, target: DotTarget, T_camera_target: np.ndarray,
+                  options: RenderOptions = RenderOptions()) -> RenderedImage:
+    """Render the target seen from T_camera_target (the target in the camera optical frame)."""
+    options.validate()
+    T = np.asarray(T_camera_target, dtype=float)
+    width, height = camera.width, camera.height
+    background_level, dot_level = options.levels(target.polarity)
+    scene = _cached(('background', width, height, background_level, options.texture_amplitude,
+                     options.texture_scale_px, options.lighting_gradient, options.lighting_direction_deg,
+                     options.blur_sigma), lambda: _background(width, height, options, background_level))
+    umap = _cached(('undistortion', camera), lambda: _undistortion_map(camera)) if camera.has_distortion else None
+    image = scene['blurred'].copy()
+
+    radii = target.dot_diameters / 2
+    conics = circle_conics(camera.matrix, T, target.points, target.dot_axes, radii)
+    boundaries = circle_boundaries(T, target.points, target.dot_axes, radii)
+    visible = np.zeros(len(radii), dtype=bool)
+    margin = 2 + int(np.ceil(4 * options.blur_sigma))
+    for i, conic in enumerate(conics):
+        if not np.all(np.isfinite(conic)):
+            continue
+        boundary_px = camera.project(boundaries[i])
+        low, high = np.floor(boundary_px.min(axis=0)), np.ceil(boundary_px.max(axis=0))
+        visible[i] = low[0] >= 0 and low[1] >= 0 and high[0] <= width - 1 and high[1] <= height - 1
+        x0, y0 = max(int(low[0]) - margin, 0), max(int(low[1]) - margin, 0)
+        x1, y1 = min(int(high[0]) + margin + 1, width), min(int(high[1]) + margin + 1, height)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        coverage = _dot_coverage(conic, x0, y0, x1, y1, umap)
+        region = (slice(y0, y1), slice(x0, x1))
+        change = (scene['lighting'][region] * dot_level - scene['radiance'][region]) * coverage
+        if options.blur_sigma > 0:
+            change = cv2.GaussianBlur(change.astype(np.float32), (0, 0), options.blur_sigma,
+                                      borderType=cv2.BORDER_CONSTANT)
+        image[region] += change.astype(np.float32)
+
+    if options.noise_sigma > 0:
+        rng = np.random.default_rng(options.seed)
+        noise = _cached(('noise', width, height), lambda: _noise_field(width, height))
+        oy, ox = rng.integers(0, height + 1), rng.integers(0, width + 1)
+        image += options.noise_sigma * noise[oy:oy + height, ox:ox + width]
+    np.clip(image, 0.0, 255.0, out=image)
+    image = cv2.convertScaleAbs(image)
+    if options.encoding == 'bgr8':
+        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    centres_camera = transform_points(T, target.points)
+    in_front = centres_camera[:, 2] > 0
+    centres = np.full((len(radii), 2), np.nan)
+    centres_undistorted = np.full((len(radii), 2), np.nan)
+    centres[in_front] = camera.project(centres_camera[in_front])
+    centres_undistorted[in_front] = camera.project(centres_camera[in_front], distort=False)
+    return RenderedImage(image, centres, centres_undistorted, visible, T.copy())

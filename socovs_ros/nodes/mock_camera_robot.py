@@ -94,6 +94,7 @@ class MockCameraRobotNode(Node):
             raise ConfigError('scenario: required (a scenario file or a case name such as case1_general)')
         self.target, self.scenario = dot_target(fixed['scenario'], '')
         self.camera_frame, self.target_frame = fixed['camera_frame'], fixed['target_frame']
+        self.start_ns = self.get_clock().now().nanoseconds
         self.robot = TwistIntegrator(self.scenario.initial_pose, self._now())
         self.image_pub = self.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
         self.info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
@@ -104,7 +105,8 @@ class MockCameraRobotNode(Node):
         self._apply(self.params.settings)
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        """Seconds since start-up (epoch seconds in a double would round to 0.2 µs)."""
+        return (self.get_clock().now().nanoseconds - self.start_ns) * 1e-9
 
     def _apply(self, values: dict) -> None:
         self.robot.timeout, self.robot.latency = values['command_timeout'], values['command_latency']

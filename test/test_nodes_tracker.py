@@ -1,0 +1,151 @@
+"""feature_tracker built in-process: features in target order with the image header, lost, bad input."""
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PolygonStamped, PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+
+from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, xyz_rpy_deg_from_transform
+from socovs_ros.nodes import conversions as c
+from socovs_ros.nodes.feature_tracker import FeatureTrackerNode
+from socovs_ros.nodes.targets import dot_target
+from socovs_ros.tools.demo import private_domain_id, ros_environment
+from socovs_ros.vision.renderer import render_target
+
+TARGET, SCENARIO = dot_target('case1_general', '')
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class TrackerHarness:
+    def __init__(self, monkeypatch, hint):
+        domain = private_domain_id()
+        for key, value in ros_environment(domain).items():
+            monkeypatch.setenv(key, value)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        xyz, rpy = xyz_rpy_deg_from_transform(hint)
+        self.node = FeatureTrackerNode(context=self.context, parameter_overrides=[
+            Parameter('scenario', value='case1_general'),
+            Parameter('initial_pose_hint', value=[float(v) for v in np.concatenate((xyz, rpy))])])
+        self.probe = rclpy.create_node('probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.probe)
+        self.image_pub = self.probe.create_publisher(Image, 'camera/image_raw', RELIABLE)
+        self.info_pub = self.probe.create_publisher(CameraInfo, 'camera/camera_info', RELIABLE)
+        self.features, self.poses, self.statuses = [], [], []
+        subs = [self.probe.create_subscription(PolygonStamped, 'feature_tracker/features', self.features.append,
+                                               RELIABLE),
+                self.probe.create_subscription(PoseStamped, 'feature_tracker/target_pose', self.poses.append,
+                                               RELIABLE),
+                self.probe.create_subscription(DiagnosticStatus, 'feature_tracker/status', self.statuses.append,
+                                               RELIABLE)]
+        for _ in range(500):
+            if self.image_pub.get_subscription_count() and self.info_pub.get_subscription_count() and \
+                    all(s.get_publisher_count() for s in subs):
+                break
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.probe.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def header(self, age=0.0):
+        now = self.probe.get_clock().now().nanoseconds * 1e-9
+        return Header(stamp=c.seconds_to_stamp(now - age), frame_id='camera_optical_frame')
+
+    def send(self, image_msg=None, info_msg=None, T_target_camera=None, age=0.0):
+        """Publish camera_info and an image (rendered at T_target_camera unless given), wait for the answer."""
+        header = self.header(age)
+        self.info_pub.publish(info_msg or c.camera_to_msg(SCENARIO.controller_camera, header))
+        if image_msg is None:
+            rendered = render_target(SCENARIO.camera, TARGET, invert_transform(T_target_camera))
+            image_msg = c.image_to_msg(rendered.image, header)
+        count = len(self.statuses) + len(self.node.guard.counts)
+        self.image_pub.publish(image_msg)
+        for _ in range(200):
+            self.executor.spin_once(timeout_sec=0.01)
+            if len(self.statuses) + sum(self.node.guard.counts.values()) > count:
+                break
+        self.executor.spin_once(timeout_sec=0.05)
+        return header
+
+
+@pytest.fixture
+def tracker(monkeypatch):
+    made = []
+
+    def make(hint=SCENARIO.initial_pose):
+        made.append(TrackerHarness(monkeypatch, hint))
+        return made[-1]
+    yield make
+    for h in made:
+        h.close()
+
+
+def test_features_in_target_order_with_the_image_header_and_the_target_pose(tracker):
+    h = tracker()
+    T = SCENARIO.initial_pose
+    header = h.send(T_target_camera=T)
+    assert h.statuses[-1].message == 'ok', c.diagnostic_values(h.statuses[-1])
+    features = h.features[-1]
+    assert features.header.stamp == header.stamp and features.header.frame_id == 'camera_optical_frame'
+    points = c.points_from_polygon(features, 4)
+    truth = render_target(SCENARIO.camera, TARGET, invert_transform(T)).centres_undistorted_px
+    np.testing.assert_allclose(points, truth, atol=0.2)
+    pose = c.transform_from_pose_msg(h.poses[-1])
+    assert h.poses[-1].header.stamp == header.stamp
+    np.testing.assert_allclose(pose[:3, 3], invert_transform(T)[:3, 3], atol=5e-3)
+    # the next frames are tracked without the hint
+    moved = T @ transform_from_xyz_rpy_deg([0.005, 0.0, 0.01], [0.0, 0.0, 1.0])
+    h.send(T_target_camera=moved)
+    assert h.statuses[-1].message == 'ok' and len(h.features) == 2
+
+
+def test_a_dot_outside_the_image_is_lost_and_no_partial_features_are_published(tracker):
+    h = tracker()
+    h.send(T_target_camera=SCENARIO.initial_pose)
+    assert len(h.features) == 1
+    outside = transform_from_xyz_rpy_deg([0.6, 0.0, -1.5], [0.0, 0.0, 0.0])   # a column of dots off-image
+    h.send(T_target_camera=outside)
+    assert h.statuses[-1].message == 'lost'
+    values = c.diagnostic_values(h.statuses[-1])
+    assert int(values['tracked']) < 4 and values['reason']
+    assert len(h.features) == 1 and len(h.poses) == 1
+
+
+@pytest.mark.parametrize('bad', ['encoding', 'step', 'truncated', 'future', 'far_past', 'empty'])
+def test_malformed_images_are_counted_and_do_not_crash(tracker, bad):
+    h = tracker()
+    header = h.header(age={'future': -1.0, 'far_past': 10.0}.get(bad, 0.0))
+    rendered = render_target(SCENARIO.camera, TARGET, invert_transform(SCENARIO.initial_pose))
+    msg = c.image_to_msg(rendered.image, header)
+    if bad == 'encoding':
+        msg.encoding = '16UC1'
+    elif bad == 'step':
+        msg.step = msg.width - 1
+    elif bad == 'truncated':
+        msg.data = msg.data[:1000]
+    elif bad == 'empty':
+        msg.height = msg.width = msg.step = 0
+        msg.data = b''
+    h.send(image_msg=msg)
+    assert h.node.guard.counts['image'] == 1 and h.features == []
+    h.send(T_target_camera=SCENARIO.initial_pose)    # still alive and tracking
+    assert h.statuses[-1].message == 'ok' and len(h.features) == 1
+    assert c.diagnostic_values(h.statuses[-1])['rejected_image'] == '1'
+
+
+def test_camera_info_with_zero_focal_length_is_rejected(tracker):
+    h = tracker()
+    info = c.camera_to_msg(SCENARIO.controller_camera, h.header())
+    info.k[4] = 0.0
+    h.send(info_msg=info, T_target_camera=SCENARIO.initial_pose)
+    assert h.node.guard.counts['camera_info'] >= 1 and h.node.tracker is None and h.features == []

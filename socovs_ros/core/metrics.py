@@ -1,0 +1,65 @@
+"""Run metrics computed from a Trajectory alone, so simulated and ROS-recorded runs compare alike."""
+import numpy as np
+
+from socovs_ros.core.pose import theta_u
+from socovs_ros.core.trajectory import Trajectory
+
+METRIC_KEYS = ('final_feature_error_px', 'final_position_error_m', 'final_rotation_error_deg',
+               'camera_path_m', 'camera_straight_m', 'feature_path_px_mean', 'feature_straight_px_mean',
+               'max_retreat_m', 'min_image_margin_px', 'visibility_violated', 'max_linear_speed',
+               'max_angular_speed')
+
+
+def feature_errors_px(trajectory: Trajectory) -> np.ndarray:
+    """(N, n) distance of every point to its desired position at every sample."""
+    return np.linalg.norm(trajectory.features_px - trajectory.desired_features_px[None], axis=2)
+
+
+def pose_errors(T_target_camera: np.ndarray, desired_pose: np.ndarray):
+    """(position error in m, rotation error in degrees) of one camera pose."""
+    position = float(np.linalg.norm(T_target_camera[:3, 3] - desired_pose[:3, 3]))
+    rotation = float(np.degrees(np.linalg.norm(theta_u(desired_pose[:3, :3].T @ T_target_camera[:3, :3]))))
+    return position, rotation
+
+
+def image_margins_px(features_px: np.ndarray, image_size) -> np.ndarray:
+    """Signed distance of each point to the nearest border of a width x height image (negative = outside)."""
+    width, height = image_size
+    u, v = features_px[..., 0], features_px[..., 1]
+    return np.minimum(np.minimum(u, width - u), np.minimum(v, height - v))
+
+
+def path_length(points: np.ndarray) -> np.ndarray:
+    """Length of polylines along axis 0: points (N, ..., d) -> (...)."""
+    return np.linalg.norm(np.diff(points, axis=0), axis=-1).sum(axis=0)
+
+
+def trajectory_metrics(trajectory: Trajectory) -> dict:
+    """The METRIC_KEYS of one run (plain floats and bools, JSON-ready)."""
+    t = trajectory
+    positions = t.camera_poses[:, :3, 3]
+    final_position, final_rotation = pose_errors(t.camera_poses[-1], t.desired_pose)
+    centroid = t.target_points.mean(axis=0)
+    distance = np.linalg.norm(positions - centroid, axis=1)
+    reference = max(distance[0], float(np.linalg.norm(t.desired_pose[:3, 3] - centroid)))
+    if t.image_bounds is None:
+        violated = None
+    else:
+        u_min, v_min, u_max, v_max = t.image_bounds
+        u, v = t.features_px[..., 0], t.features_px[..., 1]
+        violated = bool(np.any((u < u_min) | (u > u_max) | (v < v_min) | (v > v_max)))
+    return {
+        'final_feature_error_px': float(feature_errors_px(t)[-1].max()),
+        'final_position_error_m': final_position,
+        'final_rotation_error_deg': final_rotation,
+        'camera_path_m': float(path_length(positions)),
+        'camera_straight_m': float(np.linalg.norm(positions[0] - t.desired_pose[:3, 3])),
+        'feature_path_px_mean': float(path_length(t.features_px).mean()),
+        'feature_straight_px_mean': float(np.linalg.norm(t.features_px[0] - t.desired_features_px,
+                                                         axis=1).mean()),
+        'max_retreat_m': float(max(0.0, distance.max() - reference)),
+        'min_image_margin_px': float(image_margins_px(t.features_px, t.image_size).min()),
+        'visibility_violated': violated,
+        'max_linear_speed': float(np.linalg.norm(t.twists[:, :3], axis=1).max()),
+        'max_angular_speed': float(np.linalg.norm(t.twists[:, 3:], axis=1).max()),
+    }

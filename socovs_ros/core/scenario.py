@@ -1,0 +1,332 @@
+"""Scenario files: camera, target, desired and initial poses, noise, bounds and controller of one servo task.
+
+`load_scenario(path, overrides)` reads the YAML format documented in docs/reproduction.md and raises
+ConfigError with one line naming the field for anything malformed. Poses are 4x4 `T_target_camera`
+(camera optical frame in the target frame); rpy_deg = [roll, pitch, yaw], R = Rz(yaw)·Ry(pitch)·Rx(roll).
+"""
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+import yaml
+
+from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, transform_points
+from socovs_ros.core.servo import ControllerConfig
+
+TOP_LEVEL_KEYS = ('name', 'camera', 'controller_camera', 'target_points', 'desired_pose', 'initial_pose',
+                  'initial_pose_in_desired', 'dt', 'max_steps', 'noise_px', 'seed', 'image_bounds',
+                  'velocity_limits', 'convergence', 'controller', 'target')
+CAMERA_KEYS = ('width', 'height', 'fx', 'fy', 'cx', 'cy', 'distortion')
+BELIEF_KEYS = ('fx', 'fy', 'cx', 'cy', 'distortion')
+#: scenario key -> ControllerConfig field
+CONTROLLER_KEYS = {'method': 'method', 'lambda': 'error_reduction_rate', 'alpha': 'alpha', 'gain': 'gain',
+                   'feature_weight': 'feature_weight', 'depth_mode': 'depth_mode',
+                   'pbvs_rotation': 'pbvs_rotation', 'axis_mask': 'axis_mask'}
+POLARITIES = ('dark_on_light', 'light_on_dark')
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads YAML 1.2 floats such as 1e-3 (PyYAML's YAML 1.1 reads them as strings)."""
+
+
+_Loader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'''^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                |[-+]?\.(?:inf|Inf|INF)
+                |\.(?:nan|NaN|NAN))$''', re.X),
+    list('-+0123456789.'))
+
+
+def parse_yaml(text: str):
+    """YAML to Python with the scenario loader."""
+    return yaml.load(text, Loader=_Loader)
+
+
+@dataclass(frozen=True)
+class Convergence:
+    """A run has converged when every true (noise-free) error is below its threshold."""
+
+    feature_px: float = 0.5       # largest distance of a point to its desired position
+    position_m: float = 0.001
+    rotation_deg: float = 0.1
+
+
+@dataclass
+class Scenario:
+    """One servo task, validated; `controller` carries dt, image bounds and velocity limits."""
+
+    name: str
+    camera: PinholeCamera                # the true camera
+    controller_camera: PinholeCamera     # what the controller believes (equal to `camera` unless set)
+    target_points: np.ndarray            # (n, 3) metres, target frame
+    desired_pose: np.ndarray             # 4x4 T_target_camera*
+    initial_pose: np.ndarray             # 4x4 T_target_camera(t0)
+    dt: float
+    max_steps: int
+    noise_px: float
+    seed: int
+    image_bounds: Optional[Tuple[float, float, float, float]]
+    controller: ControllerConfig
+    convergence: Convergence
+    target: Optional[dict] = None        # renderer hints (dot sizes, polarity), passed through
+
+
+def load_scenario(path, overrides: Sequence[str] = ()) -> Scenario:
+    """Read a scenario YAML file and apply `key.sub=value` overrides (YAML scalars)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f'{path}: cannot read ({exc.strerror})') from None
+    try:
+        data = parse_yaml(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ConfigError(f'{path}: not valid YAML{where}') from None
+    if not isinstance(data, dict):
+        raise ConfigError(f'{path}: expected a mapping of scenario keys at the top level')
+    for override in overrides:
+        apply_override(data, override)
+    return scenario_from_dict(data, default_name=path.stem)
+
+
+def apply_override(data: dict, override: str) -> None:
+    """Set `a.b.c=value` in the nested mapping `data`; the value is parsed as a YAML scalar or list."""
+    key, sep, raw = override.partition('=')
+    if not sep or not key.strip():
+        raise ConfigError(f'--set {override!r}: expected key=value, e.g. controller.lambda=0.95')
+    try:
+        value = parse_yaml(raw)
+    except yaml.YAMLError:
+        raise ConfigError(f'--set {override!r}: the value is not valid YAML') from None
+    parts = key.strip().split('.')
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ConfigError(f'--set {override!r}: {".".join(parts[:i + 1])} is not a mapping')
+        node = child
+    node[parts[-1]] = value
+
+
+def scenario_from_dict(data: dict, default_name: str = 'scenario') -> Scenario:
+    """Validate a parsed scenario mapping; ConfigError names the first bad field."""
+    _reject_unknown(data, TOP_LEVEL_KEYS, '')
+    name = data.get('name', default_name)
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f'name: expected a non-empty string, got {name!r}')
+    camera = _camera(_required(data, 'camera'))
+    controller_camera = _controller_camera(data.get('controller_camera'), camera)
+    points = _target_points(_required(data, 'target_points'))
+    desired_pose = _pose(_required(data, 'desired_pose'), 'desired_pose')
+    initial_pose = _initial_pose(data, desired_pose)
+    _check_in_view(points, desired_pose, camera, 'desired_pose')
+    _check_in_view(points, initial_pose, camera, 'initial_pose')
+    dt = _number(data.get('dt', 0.1), 'dt', positive=True)
+    max_steps = _integer(data.get('max_steps', 3000), 'max_steps', minimum=1)
+    noise_px = _number(data.get('noise_px', 0.0), 'noise_px', minimum=0.0)
+    seed = _integer(data.get('seed', 0), 'seed', minimum=0)
+    image_bounds = _image_bounds(data.get('image_bounds'))
+    linear_limit, angular_limit = _velocity_limits(data.get('velocity_limits'))
+    controller = _controller(data.get('controller', {}), dt, image_bounds, linear_limit, angular_limit)
+    convergence = _convergence(data.get('convergence', {}))
+    target = _target(data.get('target'), len(points))
+    return Scenario(name, camera, controller_camera, points, desired_pose, initial_pose, dt, max_steps,
+                    noise_px, seed, image_bounds, controller, convergence, target)
+
+
+def _reject_unknown(mapping: dict, allowed, where: str) -> None:
+    unknown = [str(k) for k in mapping if k not in allowed]
+    if unknown:
+        prefix = f'{where}: ' if where else ''
+        raise ConfigError(f'{prefix}unknown key{"s" if len(unknown) > 1 else ""} {", ".join(unknown)} '
+                          f'(expected {", ".join(allowed)})')
+
+
+def _required(mapping: dict, key: str, where: str = ''):
+    if key not in mapping or mapping[key] is None:
+        raise ConfigError(f'{where}{key}: missing')
+    return mapping[key]
+
+
+def _mapping(value, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise ConfigError(f'{where}: expected a mapping, got {value!r}')
+    return value
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
+
+
+def _number(value, where: str, positive: bool = False, minimum: Optional[float] = None) -> float:
+    if not _is_number(value):
+        raise ConfigError(f'{where}: expected a number, got {value!r}')
+    if positive and not value > 0:
+        raise ConfigError(f'{where}: must be positive, got {value!r}')
+    if minimum is not None and value < minimum:
+        raise ConfigError(f'{where}: must be >= {minimum}, got {value!r}')
+    return float(value)
+
+
+def _integer(value, where: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f'{where}: expected an integer >= {minimum}, got {value!r}')
+    return value
+
+
+def _vector(value, length: int, where: str) -> np.ndarray:
+    if not isinstance(value, (list, tuple)) or len(value) != length or not all(_is_number(v) for v in value):
+        raise ConfigError(f'{where}: expected a list of {length} numbers, got {value!r}')
+    return np.array(value, dtype=float)
+
+
+def _camera(value) -> PinholeCamera:
+    _reject_unknown(_mapping(value, 'camera'), CAMERA_KEYS, 'camera')
+    return PinholeCamera.from_dict(value, 'camera')
+
+
+def _controller_camera(value, camera: PinholeCamera) -> PinholeCamera:
+    """The controller's belief: the true camera with some intrinsics replaced."""
+    if value is None:
+        return camera
+    _reject_unknown(_mapping(value, 'controller_camera'), BELIEF_KEYS, 'controller_camera')
+    merged = {'width': camera.width, 'height': camera.height, 'fx': camera.fx, 'fy': camera.fy,
+              'cx': camera.cx, 'cy': camera.cy, 'distortion': list(camera.distortion)}
+    merged.update(value)
+    return PinholeCamera.from_dict(merged, 'controller_camera')
+
+
+def _target_points(value) -> np.ndarray:
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f'target_points: expected a list of [x, y, z] points in metres, got {value!r}')
+    points = np.array([_vector(p, 3, f'target_points[{i}]') for i, p in enumerate(value)]).reshape(-1, 3)
+    if len(points) < 3:
+        raise ConfigError(f'target_points: need at least 3 points, got {len(points)}')
+    centred = points - points.mean(axis=0)
+    singular_values = np.linalg.svd(centred, compute_uv=False)
+    if singular_values[1] <= 1e-9 * max(1.0, singular_values[0]):
+        raise ConfigError('target_points: the points are collinear (they must span a plane or a volume)')
+    return points
+
+
+def _pose(value, where: str) -> np.ndarray:
+    value = _mapping(value, where)
+    _reject_unknown(value, ('xyz', 'rpy_deg'), where)
+    xyz = _vector(_required(value, 'xyz', f'{where}.'), 3, f'{where}.xyz')
+    rpy = _vector(_required(value, 'rpy_deg', f'{where}.'), 3, f'{where}.rpy_deg')
+    return transform_from_xyz_rpy_deg(xyz, rpy)
+
+
+def _initial_pose(data: dict, desired_pose: np.ndarray) -> np.ndarray:
+    """`initial_pose` in the target frame, or `initial_pose_in_desired` in the desired camera frame."""
+    given = [k for k in ('initial_pose', 'initial_pose_in_desired') if data.get(k) is not None]
+    if len(given) != 1:
+        raise ConfigError('initial_pose: give exactly one of initial_pose (target frame) or '
+                          f'initial_pose_in_desired (desired camera frame), got {len(given)}')
+    pose = _pose(data[given[0]], given[0])
+    return desired_pose @ pose if given[0] == 'initial_pose_in_desired' else pose
+
+
+def _check_in_view(points: np.ndarray, T_target_camera: np.ndarray, camera: PinholeCamera,
+                   where: str) -> None:
+    """Every point in front of the camera and inside its image at that pose."""
+    in_camera = transform_points(invert_transform(T_target_camera), points)
+    behind = np.flatnonzero(in_camera[:, 2] <= 0.0)
+    if behind.size:
+        raise ConfigError(f'{where}: target point {behind[0]} is behind the camera '
+                          f'(z = {in_camera[behind[0], 2]:.3f} m in the camera frame)')
+    uv = camera.project(in_camera)
+    outside = np.flatnonzero((uv[:, 0] < 0) | (uv[:, 0] > camera.width) | (uv[:, 1] < 0)
+                             | (uv[:, 1] > camera.height))
+    if outside.size:
+        u, v = uv[outside[0]]
+        raise ConfigError(f'{where}: target point {outside[0]} projects outside the '
+                          f'{camera.width}x{camera.height} image at ({u:.1f}, {v:.1f}) px')
+
+
+def _image_bounds(value) -> Optional[Tuple[float, float, float, float]]:
+    if value is None:
+        return None
+    value = _mapping(value, 'image_bounds')
+    _reject_unknown(value, ('min', 'max'), 'image_bounds')
+    low = _vector(_required(value, 'min', 'image_bounds.'), 2, 'image_bounds.min')
+    high = _vector(_required(value, 'max', 'image_bounds.'), 2, 'image_bounds.max')
+    if not np.all(low < high):
+        raise ConfigError(f'image_bounds: min {low.tolist()} must be below max {high.tolist()}')
+    return (float(low[0]), float(low[1]), float(high[0]), float(high[1]))
+
+
+def _velocity_limits(value) -> Tuple[Optional[float], Optional[float]]:
+    if value is None:
+        return None, None
+    value = _mapping(value, 'velocity_limits')
+    _reject_unknown(value, ('linear', 'angular'), 'velocity_limits')
+    return tuple(None if value.get(k) is None else _number(value[k], f'velocity_limits.{k}', positive=True)
+                 for k in ('linear', 'angular'))
+
+
+def _controller(value, dt: float, image_bounds, linear_limit, angular_limit) -> ControllerConfig:
+    value = _mapping(value, 'controller')
+    _reject_unknown(value, tuple(CONTROLLER_KEYS), 'controller')
+    fields = {}
+    for key, field in CONTROLLER_KEYS.items():
+        if key not in value:
+            continue
+        item = value[key]
+        where = f'controller.{key}'
+        if key in ('method', 'depth_mode', 'pbvs_rotation'):
+            if not isinstance(item, str):
+                raise ConfigError(f'{where}: expected a string, got {item!r}')
+        elif key in ('alpha', 'feature_weight'):
+            item = None if item in (None, 'auto') else _number(item, where)
+        elif key == 'axis_mask':
+            if not isinstance(item, (list, tuple)) or len(item) != 6 or \
+                    not all(isinstance(flag, bool) for flag in item):
+                raise ConfigError(f'{where}: expected 6 booleans [vx, vy, vz, wx, wy, wz], got {item!r}')
+            item = tuple(item)
+        else:
+            item = _number(item, where)
+        fields[field] = item
+    config = ControllerConfig(dt=dt, image_bounds=image_bounds, linear_velocity_limit=linear_limit,
+                              angular_velocity_limit=angular_limit, **fields)
+    try:
+        return config.validate()
+    except ConfigError as exc:
+        raise ConfigError(f'controller.{exc}') from None
+
+
+def _convergence(value) -> Convergence:
+    value = _mapping(value, 'convergence')
+    _reject_unknown(value, ('feature_px', 'position_m', 'rotation_deg'), 'convergence')
+    defaults = Convergence()
+    return Convergence(**{k: _number(value.get(k, getattr(defaults, k)), f'convergence.{k}', positive=True)
+                          for k in ('feature_px', 'position_m', 'rotation_deg')})
+
+
+def _target(value, n_points: int) -> Optional[dict]:
+    """Loose check of the renderer hints: dot size(s) in metres, polarity; other keys pass through."""
+    if value is None:
+        return None
+    value = dict(_mapping(value, 'target'))
+    if 'dot_diameter' in value:
+        _number(value['dot_diameter'], 'target.dot_diameter', positive=True)
+    if 'dot_diameters' in value:
+        sizes = value['dot_diameters']
+        if not isinstance(sizes, (list, tuple)) or len(sizes) != n_points or \
+                not all(_is_number(s) and s > 0 for s in sizes):
+            raise ConfigError(f'target.dot_diameters: expected {n_points} positive numbers (metres), '
+                              f'got {sizes!r}')
+    if 'polarity' in value and value['polarity'] not in POLARITIES:
+        raise ConfigError(f'target.polarity: expected one of {", ".join(POLARITIES)}, '
+                          f'got {value["polarity"]!r}')
+    return value

@@ -1,0 +1,88 @@
+"""socovs-sim: run one scenario in closed loop, print a summary, optionally write metrics JSON and plots.
+
+Exit status: 0 when the run converged, 1 when it ended otherwise (max_steps, features_lost, ...),
+2 for a malformed scenario file or bad arguments (one line on stderr).
+
+    socovs-sim config/cases/case3_rot180.yaml --method ibvs --set controller.gain=0.2 \
+        --json out.json --plot out/
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.scenario import Scenario, load_scenario
+from socovs_ros.core.servo import METHODS
+from socovs_ros.core.simulator import SimulationResult, run_scenario
+from socovs_ros.vision.pose_estimation import estimate_pose
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a bad argument in one line (exit 2) instead of usage + message."""
+
+    def error(self, message):
+        self.exit(2, f'{self.prog}: error: {message}\n')
+
+
+def simulate(scenario: Scenario, method=None, progress=None) -> SimulationResult:
+    """run_scenario with the OpenCV pose estimator: the one path every tool and test uses."""
+    return run_scenario(scenario, method, pose_estimator=estimate_pose, progress=progress)
+
+
+def terminal_progress(step: int, total: int) -> None:
+    """Tick counter on stderr, every 100 ticks, only for a terminal."""
+    if step % 100 == 0 and sys.stderr.isatty():
+        print(f'\r  tick {step}/{total}', end='', file=sys.stderr, flush=True)
+
+
+def summary(result: SimulationResult) -> str:
+    m = result.metrics
+    alpha = '' if m['alpha'] is None else f', alpha {m["alpha"]:.4g}'
+    bounds = '' if m['visibility_violated'] is None else \
+        f', bounds {"violated" if m["visibility_violated"] else "held"}'
+    return '\n'.join((
+        f'{m["name"]} [{m["method"]}]: {m["status"]} after {m["steps"]} ticks ({m["reason"]}){alpha}',
+        f'  final error: {m["final_feature_error_px"]:.3f} px, {m["final_position_error_m"] * 1000:.2f} mm, '
+        f'{m["final_rotation_error_deg"]:.3f} deg',
+        f'  camera path {m["camera_path_m"]:.3f} m (straight {m["camera_straight_m"]:.3f} m), '
+        f'retreat {m["max_retreat_m"]:.3f} m',
+        f'  feature path {m["feature_path_px_mean"]:.1f} px mean '
+        f'(straight {m["feature_straight_px_mean"]:.1f} px), '
+        f'min image margin {m["min_image_margin_px"]:.1f} px{bounds}'))
+
+
+def main(argv=None) -> int:
+    parser = OneLineParser(prog='socovs-sim', description='Simulate one visual-servoing scenario.')
+    parser.add_argument('scenario', help='scenario YAML file (see config/cases/)')
+    parser.add_argument('--method', choices=METHODS, help='controller to use instead of the file\'s')
+    parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                        help='override a scenario field, e.g. controller.lambda=0.95 (repeatable)')
+    parser.add_argument('--json', metavar='OUT', help='write the metrics as JSON')
+    parser.add_argument('--plot', metavar='DIR', help='write the paper-style figure (PNG) into DIR')
+    args = parser.parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario, args.set)
+        result = simulate(scenario, args.method, terminal_progress)
+    except ConfigError as exc:
+        print(f'socovs-sim: error: {exc}', file=sys.stderr)
+        return 2
+    if sys.stderr.isatty():
+        print('\r', end='', file=sys.stderr)
+    print(summary(result))
+    try:
+        if args.json:
+            Path(args.json).write_text(json.dumps(result.metrics, indent=2) + '\n')
+        if args.plot:
+            from socovs_ros.tools.plots import plot_trajectory
+            title = f'{scenario.name} {result.metrics["method"]}'
+            for path in plot_trajectory(result.trajectory, args.plot, title):
+                print(f'  wrote {path}')
+    except OSError as exc:
+        print(f'socovs-sim: error: cannot write output: {exc}', file=sys.stderr)
+        return 2
+    return 0 if result.status == 'converged' else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

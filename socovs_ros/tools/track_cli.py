@@ -23,17 +23,21 @@ from socovs_ros.vision.tracker import DotTracker, TrackResult
 
 
 def read_image(path: str):
-    """(image, encoding) of an image file as the camera would deliver it; ConfigError if unreadable."""
-    image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    """(image, encoding) of an image file as a camera would deliver it; ConfigError if unreadable."""
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as error:
+        raise ConfigError(f'{path}: cannot read the image ({error.strerror})') from None
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
-        raise ConfigError(f'{path}: cannot read the image (missing file or unknown format)')
+        raise ConfigError(f'{path}: not an image OpenCV can decode')
     if image.ndim == 3 and image.shape[2] == 4:
         image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
     return image, 'bgr8' if image.ndim == 3 else 'mono8'
 
 
 def result_record(result: TrackResult) -> dict:
-    """The JSON record of a frame: camera_in_target in the scenario format (xyz, rpy_deg [roll, pitch, yaw])."""
+    """The JSON record of a frame; camera_in_target as in scenarios: xyz, rpy_deg [roll, pitch, yaw]."""
     record = {
         'status': result.status,
         'reason': result.reason,
@@ -55,7 +59,8 @@ def result_record(result: TrackResult) -> dict:
 def describe(record: dict) -> str:
     lines = [f'status: {record["status"]}' + (f' ({record["reason"]})' if record['reason'] else '')]
     for i, point in enumerate(record['points_px']):
-        lines.append(f'  dot {i}: ' + ('lost' if point is None else f'u {point[0]:.3f} px, v {point[1]:.3f} px'))
+        where = 'lost' if point is None else f'u {point[0]:.3f} px, v {point[1]:.3f} px'
+        lines.append(f'  dot {i}: {where}')
     pose = record['camera_in_target']
     if pose is not None:
         lines.append('  camera in target: xyz [{:.4f}, {:.4f}, {:.4f}] m, rpy_deg [{:.3f}, {:.3f}, {:.3f}]'
@@ -86,14 +91,17 @@ def debug_image(image: np.ndarray, result: TrackResult, tracker: DotTracker) -> 
 
 
 def main(argv=None) -> int:
-    parser = OneLineParser(prog='socovs-track', description='Find a dot target in an image; print dots and pose.')
+    parser = OneLineParser(prog='socovs-track', description='Find a dot target in an image; print the dots '
+                           'and the pose.')
     parser.add_argument('image', help='image file (8-bit grey or colour)')
     parser.add_argument('--camera-info', required=True, metavar='CAMERA.yaml',
                         help='ROS camera_calibration YAML (see config/camera_info/)')
-    parser.add_argument('--target', required=True, metavar='TARGET.yaml', help='dot target (see config/targets/)')
+    parser.add_argument('--target', required=True, metavar='TARGET.yaml',
+                        help='dot target (see config/targets/)')
     parser.add_argument('--pose-method', choices=POSE_METHODS, default='auto', help='pose estimation method')
     parser.add_argument('--json', metavar='OUT', help='write the result as JSON')
-    parser.add_argument('--debug-image', metavar='OUT.png', help='write the image with what was found drawn on it')
+    parser.add_argument('--debug-image', metavar='OUT.png',
+                        help='write the image with what was found drawn on it')
     args = parser.parse_args(argv)
     try:
         camera = load_camera_info(args.camera_info)

@@ -66,7 +66,7 @@ def load_camera_info(path) -> PinholeCamera:
     except yaml.YAMLError:
         raise ConfigError(f'{path}: not valid YAML') from None
     if not isinstance(data, dict):
-        raise ConfigError(f'{path}: expected a ROS camera_calibration mapping (image_width, camera_matrix, ...)')
+        raise ConfigError(f'{path}: expected a ROS camera_calibration mapping (image_width, ...)')
     for key in ('image_width', 'image_height'):
         if key not in data:
             raise ConfigError(f'{path}: {key}: missing')

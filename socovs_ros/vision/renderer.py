@@ -87,8 +87,8 @@ def _undistortion_map(camera: PinholeCamera) -> np.ndarray:
     u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
     pixels = np.stack((u, v), axis=-1).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-12)
-    undistorted = cv2.undistortPoints(pixels, camera.matrix, np.asarray(camera.distortion), None,
-                                      camera.matrix, criteria)
+    undistorted = cv2.undistortPoints(pixels, camera.matrix, np.asarray(camera.distortion), P=camera.matrix,
+                                      criteria=criteria)
     return undistorted.reshape(camera.height, camera.width, 2)
 
 
@@ -100,8 +100,8 @@ def _background(width: int, height: int, options: RenderOptions, level: float) -
     lighting = 1.0 + options.lighting_gradient * (along - along.mean()) / width
     reflectance = np.full((height, width), level, dtype=np.float32)
     if options.texture_amplitude > 0:
-        texture = cv2.GaussianBlur(np.random.default_rng(1).standard_normal((height, width)).astype(np.float32),
-                                   (0, 0), options.texture_scale_px)
+        white = np.random.default_rng(1).standard_normal((height, width)).astype(np.float32)
+        texture = cv2.GaussianBlur(white, (0, 0), options.texture_scale_px)
         reflectance *= 1.0 + options.texture_amplitude * texture / texture.std()
     radiance = lighting * reflectance
     blurred = cv2.GaussianBlur(radiance, (0, 0), options.blur_sigma) if options.blur_sigma > 0 else radiance
@@ -162,7 +162,8 @@ def render_target(camera: PinholeCamera, target: DotTarget, T_camera_target: np.
     scene = _cached(('background', width, height, background_level, options.texture_amplitude,
                      options.texture_scale_px, options.lighting_gradient, options.lighting_direction_deg,
                      options.blur_sigma), lambda: _background(width, height, options, background_level))
-    umap = _cached(('undistortion', camera), lambda: _undistortion_map(camera)) if camera.has_distortion else None
+    umap = None if not camera.has_distortion else \
+        _cached(('undistortion', camera), lambda: _undistortion_map(camera))
     image = scene['blurred'].copy()
 
     radii = target.dot_diameters / 2

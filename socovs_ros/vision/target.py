@@ -122,8 +122,10 @@ def target_from_mapping(points, mapping, where: str = 'target') -> DotTarget:
     if 'dot_diameters' in mapping and 'dot_diameter' in mapping:
         raise ConfigError(f'{where}: dot_diameter: give either dot_diameter or dot_diameters, not both')
     diameters = mapping.get('dot_diameters', mapping.get('dot_diameter'))
-    if 'dot_diameter' in mapping and np.ndim(diameters) != 0:
-        raise ConfigError(f'{where}: dot_diameter: expected one number (use dot_diameters for a list)')
+    single = mapping.get('dot_diameter')
+    if 'dot_diameter' in mapping and (isinstance(single, bool) or not isinstance(single, (int, float))):
+        raise ConfigError(f'{where}: dot_diameter: expected one number (dot_diameters for a list), '
+                          f'got {single!r}')
     try:
         points = _points_array(points)
         if diameters is None:
@@ -148,4 +150,5 @@ def load_target(path) -> DotTarget:
         raise ConfigError(f'{path}: expected a mapping with points, dot_diameters, polarity')
     if 'points' not in data:
         raise ConfigError(f'{path}: points: missing')
-    return target_from_mapping(data['points'], {k: v for k, v in data.items() if k != 'points'}, where=str(path))
+    mapping = {key: value for key, value in data.items() if key != 'points'}
+    return target_from_mapping(data['points'], mapping, where=str(path))

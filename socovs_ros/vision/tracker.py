@@ -43,7 +43,7 @@ class TrackerOptions:
     """Tunables of the tracker (keyword arguments of DotTracker)."""
 
     pose_method: str = 'auto'               # see pose_estimation.POSE_METHODS
-    threshold_offset: float = 20.0          # adaptive threshold: a dot pixel is this far beyond the local mean
+    threshold_offset: float = 20.0          # adaptive threshold: dot pixels are this far above the local mean
     block_size: Optional[int] = None        # adaptive threshold window (odd); None: half the image height
     min_contrast: float = 20.0              # grey levels between a dot's interior and its surroundings
     min_area_px: float = 12.0
@@ -100,9 +100,12 @@ class DotTracker:
         names = {f.name for f in fields(TrackerOptions)}
         for key in options:
             if key not in names:
-                raise ConfigError(f'tracker option {key}: unknown (expected one of {", ".join(sorted(names))})')
+                raise ConfigError(f'tracker option {key}: unknown (expected one of '
+                                  f'{", ".join(sorted(names))})')
         self.target = target
         self.options = replace(TrackerOptions(), **options).validate()
+        if self.options.pose_method in ('ippe', 'homography') and not target.planar:
+            raise ConfigError(f'pose_method: {self.options.pose_method} needs a coplanar target')
         self.camera = camera
         self._kernels = {r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
                          for r in {self.options.edge_px, 2}}
@@ -132,20 +135,18 @@ class DotTracker:
             gray = cv2.bitwise_not(gray)      # from here on the dots are bright
         n = len(self.target.points)
         if pose_hint is not None:
-            predicted = self.project(np.asarray(pose_hint, dtype=float))
-            blobs = self._order_by_prior(self._detect(gray)[0], predicted)
+            blobs, reason = self._order_by_prior(self._detect(gray)[0],
+                                                 self.project(np.asarray(pose_hint, dtype=float)))
         elif self._last_px is not None:
             predicted = self._predict()
-            blobs = self._search_windows(gray, predicted)
+            blobs, reason = self._search_windows(gray, predicted), ''
             inside = self._inside(predicted)
             if any(b is None and inside[i] for i, b in enumerate(blobs)):
-                blobs = self._order_by_prior(self._detect(gray)[0], predicted)
+                blobs, reason = self._order_by_prior(self._detect(gray)[0], predicted)
         else:
             candidates, clutter = self._detect(gray)
-            if clutter:
-                return self._result('lost', clutter, start)
-            if not candidates:
-                return self._result('lost', 'no dot found', start)
+            if clutter or not candidates:
+                return self._result('lost', clutter or 'no dot found', start)
             if len(candidates) != n:
                 status = 'lost' if len(candidates) < n else 'ambiguous'
                 return self._result(status, f'found {len(candidates)} dot-like blobs for {n} target dots '
@@ -154,11 +155,9 @@ class DotTracker:
                 return self._result('ambiguous', 'the dots have identical sizes: their order needs a '
                                     'previous frame or a pose hint', start)
             blobs, reason = self._order_by_size(candidates)
-            if blobs is None:
-                return self._result('ambiguous', reason, start)
-        if isinstance(blobs, str):
+        if blobs is None:
             self.reset()
-            return self._result('ambiguous', blobs, start)
+            return self._result('ambiguous', reason, start)
         return self._finish(blobs, start)
 
     def _finish(self, blobs: list, start: float) -> TrackResult:
@@ -171,8 +170,8 @@ class DotTracker:
         if pose is not None and pose.reprojection_error_px > self.options.max_reprojection_error_px:
             self.reset()
             return self._result('ambiguous', f'reprojection error {pose.reprojection_error_px:.2f} px above '
-                                f'{self.options.max_reprojection_error_px:g} px: the dot order or a detection '
-                                'is wrong', start)
+                                f'{self.options.max_reprojection_error_px:g} px: the dot order or a '
+                                'detection is wrong', start)
         if found.sum() < min(3, n) or (found.all() and pose is None):
             self.reset()
             reason = 'pose estimation failed' if found.all() else f'{n - found.sum()} of {n} dots lost'
@@ -210,7 +209,8 @@ class DotTracker:
             return None, f'image of shape {image.shape} does not match encoding {encoding}'
         height, width = image.shape[:2]
         if (width, height) != (self.camera.width, self.camera.height):
-            return None, f'image is {width}x{height} but the camera is {self.camera.width}x{self.camera.height}'
+            return None, (f'image is {width}x{height} but the camera is '
+                          f'{self.camera.width}x{self.camera.height}')
         if encoding == 'mono8':
             gray = image.reshape(height, width)
         else:
@@ -330,18 +330,20 @@ class DotTracker:
 
     # ------------------------------------------------------------------ ordering
     def _order_by_prior(self, candidates: list, predicted: np.ndarray):
-        """Assign blobs to predicted dot positions; a reason string when that is ambiguous."""
+        """(blobs in target order, None where not found, '') from predicted positions; (None, reason)
+        when a prediction has several blobs near it."""
         gates = _gates(predicted)
         blobs = []
         for i, p in enumerate(predicted):
             near = [b for b in candidates if np.linalg.norm(b.centroid - p) < gates[i]]
             if len(near) > 1:
-                return f'{len(near)} blobs near the predicted position of dot {i}'
+                return None, f'{len(near)} blobs near the predicted position of dot {i}'
             blobs.append(near[0] if near else None)
-        return blobs
+        return blobs, ''
 
     def _order_by_size(self, candidates: list):
-        """Blobs in target order from their sizes, checked against the sizes the pose predicts."""
+        """(blobs in target order, '') from their sizes, checked against the sizes the pose predicts;
+        (None, reason) when no order or several fit."""
         n = len(self.target.points)
         diameters = self.target.dot_diameters
         by_area = sorted(range(n), key=lambda k: candidates[k].area)
@@ -422,7 +424,8 @@ class DotTracker:
         K, D = self.camera.matrix, np.asarray(self.camera.distortion)
         pts = image_px if not with_area_scale else np.concatenate(
             (image_px, image_px + [1.0, 0.0], image_px + [0.0, 1.0]))
-        out = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D, None, K, _UNDISTORT_CRITERIA).reshape(-1, 2)
+        out = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D, P=K, criteria=_UNDISTORT_CRITERIA)
+        out = out.reshape(-1, 2)
         n = len(image_px)
         if not with_area_scale:
             return out, None

@@ -1,0 +1,285 @@
+"""Dot tracker on rendered images with known ground truth: accuracy, pose, order, tracking, statuses."""
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import invert_transform, theta_u, transform_from_xyz_rpy_deg, transform_points
+from socovs_ros.vision.renderer import RenderOptions, render_target
+from socovs_ros.vision.target import DotTarget, load_target
+from socovs_ros.vision.tracker import TRACK_STATUSES, DotTracker
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+FIREFLY = PinholeCamera(640, 480, 1395.92, 1397.88, 296.54, 266.04)
+DISTORTED = FIREFLY.with_intrinsics(distortion=(-0.4, 0.2, 0.001, -0.0005, 0.0))
+CRS = load_target(CONFIG / 'targets' / 'crs_a255_dots.yaml')
+NOISY = RenderOptions(noise_sigma=3.0, lighting_gradient=0.3, lighting_direction_deg=30.0)
+
+
+def rms(a, b) -> float:
+    return float(np.sqrt(np.mean(np.sum((np.asarray(a) - np.asarray(b)) ** 2, axis=1))))
+
+
+def pose_errors(T_estimated, T_true):
+    """(position error / distance, rotation error in degrees)."""
+    delta = invert_transform(T_true) @ T_estimated
+    return (np.linalg.norm(delta[:3, 3]) / np.linalg.norm(T_true[:3, 3]),
+            np.degrees(np.linalg.norm(theta_u(delta[:3, :3]))))
+
+
+def scaled(target: DotTarget, factor: float) -> DotTarget:
+    return DotTarget(target.points * factor, target.dot_diameters * factor, target.polarity)
+
+
+def oblique_poses(rng, distance: float, count: int, max_tilt_deg: float = 45.0):
+    """Poses at `distance` tilted up to max_tilt_deg off the optical axis, any rotation about it."""
+    for _ in range(count):
+        tilt, azimuth = rng.uniform(0.0, max_tilt_deg), np.radians(rng.uniform(0.0, 360.0))
+        rpy = [tilt * np.cos(azimuth), tilt * np.sin(azimuth), rng.uniform(-180.0, 180.0)]
+        xy = rng.uniform(-0.02, 0.02, 2) * distance
+        yield transform_from_xyz_rpy_deg([xy[0], xy[1], distance], rpy)
+
+
+def track_one(target, camera, T, options=RenderOptions(), **tracker_options):
+    rendered = render_target(camera, target, T, options)
+    assert rendered.visible.all()
+    result = DotTracker(target, camera, **tracker_options).process(rendered.image, options.encoding)
+    assert result.status == 'ok', result.reason
+    return rendered, result
+
+
+# ---------------------------------------------------------------- centroid accuracy
+@pytest.mark.parametrize('distance', [0.17, 0.2, 0.25])
+def test_fronto_parallel_centroids_within_0_05_px_without_noise(distance):
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        xy, yaw = rng.uniform(-0.002, 0.002, 2), rng.uniform(-15, 15)
+        T = transform_from_xyz_rpy_deg([xy[0], xy[1], distance], [0, 0, yaw])
+        rendered, result = track_one(CRS, FIREFLY, T)
+        sizes = CRS.dot_diameters * FIREFLY.fx / distance
+        assert sizes.min() >= 20 and sizes.max() <= 62    # the brief's 20-60 px dots
+        assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.05
+        assert rms(result.image_points_px, rendered.centres_px) <= 0.05
+
+
+def test_noise_and_lighting_gradient_centroids_within_0_2_px():
+    rng = np.random.default_rng(2)
+    for k, T in enumerate(oblique_poses(rng, 0.2, 4, max_tilt_deg=10.0)):
+        options = RenderOptions(noise_sigma=3.0, lighting_gradient=0.4, lighting_direction_deg=60 * k, seed=k)
+        rendered, result = track_one(CRS, FIREFLY, T, options)
+        assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.2
+
+
+def test_oblique_views_perspective_bias_is_measured_and_removed():
+    """Up to 45°: the raw centroid (ellipse centre) misses the projected centre; the correction fixes it."""
+    rng = np.random.default_rng(3)
+    raw_errors, corrected_errors = [], []
+    for T in oblique_poses(rng, 0.18, 8):
+        rendered, corrected = track_one(CRS, FIREFLY, T)
+        raw = DotTracker(CRS, FIREFLY, correct_perspective_bias=False).process(rendered.image)
+        raw_errors.append(rms(raw.points_px, rendered.centres_undistorted_px))
+        corrected_errors.append(rms(corrected.points_px, rendered.centres_undistorted_px))
+    assert max(raw_errors) > 0.1            # the bias is real: a tenth of a pixel and more at 0.18 m
+    assert max(corrected_errors) <= 0.05
+    assert np.mean(corrected_errors) < 0.2 * np.mean(raw_errors)
+
+
+def test_lens_distortion_is_undone():
+    for xyz, rpy in (([-0.03, -0.01, 0.25], [20, 10, 30]), ([0.03, 0.012, 0.25], [-15, 25, -50])):
+        rendered, result = track_one(CRS, DISTORTED, transform_from_xyz_rpy_deg(xyz, rpy), NOISY)
+        assert rms(rendered.centres_px, rendered.centres_undistorted_px) > 1.0    # distortion matters
+        assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.1
+        assert rms(result.image_points_px, rendered.centres_px) <= 0.2
+
+
+# ---------------------------------------------------------------- pose accuracy
+@pytest.mark.parametrize('distance', [0.2, 0.5, 1.0, 1.5])
+@pytest.mark.parametrize('camera', [FIREFLY, DISTORTED], ids=['pinhole', 'distorted'])
+def test_pose_within_half_percent_and_0_3_degrees(distance, camera):
+    """The paper's target scaled with the distance, so that it fills the view as it does at 0.2 m."""
+    target = scaled(CRS, distance / 0.2)
+    rng = np.random.default_rng(int(distance * 10))
+    for k, T in enumerate(oblique_poses(rng, distance, 4)):
+        options = RenderOptions(noise_sigma=3.0, lighting_gradient=0.3, seed=k)
+        _, result = track_one(target, camera, T, options)
+        position, rotation = pose_errors(result.pose.T_camera_target, T)
+        assert position <= 0.005 and rotation <= 0.3
+        np.testing.assert_allclose(result.pose.depths_m, transform_points(T, target.points)[:, 2], rtol=0.005)
+
+
+def test_simulation_square_at_the_simulation_camera():
+    camera = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
+    target = load_target(CONFIG / 'targets' / 'sim_square.yaml')
+    for xyz, rpy in (([0.02, -0.03, 1.5], [0, 0, 0]), ([0.0, 0.0, 1.6], [25, -30, 45]),
+                     ([0.0, 0.0, 1.7], [180, 15, -60])):        # the last one: seen from behind
+        T = transform_from_xyz_rpy_deg(xyz, rpy)
+        rendered, result = track_one(target, camera, T, NOISY)
+        position, rotation = pose_errors(result.pose.T_camera_target, T)
+        assert position <= 0.005 and rotation <= 0.3
+        assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.2
+
+
+@pytest.mark.parametrize('method', ['ippe', 'homography', 'sqpnp', 'iterative'])
+def test_every_pose_method(method):
+    T = transform_from_xyz_rpy_deg([0.003, -0.002, 0.2], [20, -15, 40])
+    _, result = track_one(CRS, FIREFLY, T, NOISY, pose_method=method)
+    position, rotation = pose_errors(result.pose.T_camera_target, T)
+    assert position <= 0.005 and rotation <= 0.3
+
+
+def test_pose_method_needing_a_plane_is_refused_for_a_3d_target():
+    points = np.array([[0, 0, 0], [0.03, 0, 0], [0, 0.03, 0], [0.03, 0.03, 0.02], [0.015, 0.015, 0.03]])
+    target = DotTarget(points, [0.004, 0.0046, 0.0053, 0.0061, 0.007])
+    with pytest.raises(ConfigError, match='coplanar'):
+        DotTracker(target, FIREFLY, pose_method='homography')
+
+
+def test_non_coplanar_target():
+    points = np.array([[0, 0, 0], [0.03, 0, 0], [0, 0.03, 0], [0.03, 0.03, 0.01], [0.015, -0.01, 0.015]])
+    target = DotTarget(points - points.mean(axis=0), [0.004, 0.0046, 0.0053, 0.0061, 0.007])
+    T = transform_from_xyz_rpy_deg([0.0, 0.0, 0.22], [10, -10, 30])
+    rendered, result = track_one(target, FIREFLY, T, NOISY)
+    position, rotation = pose_errors(result.pose.T_camera_target, T)
+    assert position <= 0.005 and rotation <= 0.3
+    assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.2
+
+
+# ---------------------------------------------------------------- order and tracking
+def test_order_holds_through_180_degrees_about_the_optical_axis_in_2_degree_steps():
+    tracker = DotTracker(CRS, FIREFLY)
+    for k, angle in enumerate(range(0, 182, 2)):
+        T = transform_from_xyz_rpy_deg([0.002, 0.001, 0.2], [0, 0, angle])
+        rendered = render_target(FIREFLY, CRS, T, RenderOptions(noise_sigma=3.0, seed=k))
+        tracked = tracker.process(rendered.image)
+        fresh = DotTracker(CRS, FIREFLY).process(rendered.image)      # ordered by size alone
+        for result in (tracked, fresh):
+            assert result.status == 'ok', (angle, result.reason)
+            assert np.abs(result.points_px - rendered.centres_undistorted_px).max() < 0.5, angle
+
+
+def test_identical_dots_are_ambiguous_without_a_prior_and_tracked_with_one():
+    target = DotTarget(CRS.points, [0.005])
+    T = transform_from_xyz_rpy_deg([0.0, 0.0, 0.2], [10, 5, 30])
+    rendered = render_target(FIREFLY, target, T, NOISY)
+    tracker = DotTracker(target, FIREFLY)
+    result = tracker.process(rendered.image)
+    assert result.status == 'ambiguous' and 'identical' in result.reason
+    assert np.all(np.isnan(result.points_px)) and result.lost.all() and result.pose is None
+    hint = transform_from_xyz_rpy_deg([0.002, -0.001, 0.21], [14, 0, 40])     # rough: 10° and 1 cm off
+    result = tracker.process(rendered.image, pose_hint=hint)
+    assert result.status == 'ok'
+    assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.05
+    for k, angle in enumerate(range(32, 60, 2)):       # then the previous frame is the prior
+        T = transform_from_xyz_rpy_deg([0, 0, 0.2], [10, 5, angle])
+        rendered = render_target(FIREFLY, target, T, NOISY)
+        result = tracker.process(rendered.image)
+        assert result.status == 'ok' and rms(result.points_px, rendered.centres_undistorted_px) <= 0.2
+
+
+def test_a_dot_leaving_the_image_is_lost_and_found_again():
+    tracker = DotTracker(CRS, FIREFLY)
+    shifts = list(np.arange(0.0, 0.036, 0.003)) + list(np.arange(0.033, -0.001, -0.003))
+    seen_lost = False
+    for x in shifts:
+        rendered = render_target(FIREFLY, CRS, transform_from_xyz_rpy_deg([x, 0.0, 0.2], [0, 0, 10]), NOISY)
+        result = tracker.process(rendered.image)
+        if rendered.visible.all():
+            assert result.status == 'ok', (x, result.reason)
+        else:
+            seen_lost = True
+            assert result.status == 'lost'
+            np.testing.assert_array_equal(result.lost, ~rendered.visible)
+            assert np.all(np.isnan(result.points_px[result.lost]))
+        found = ~result.lost
+        assert np.abs(result.points_px[found] - rendered.centres_undistorted_px[found]).max() < 0.5
+    assert seen_lost
+
+
+def test_a_dot_out_of_the_image_at_the_first_frame_is_reported_lost():
+    rendered = render_target(FIREFLY, CRS, transform_from_xyz_rpy_deg([0.031, 0.0, 0.2], [0, 0, 10]), NOISY)
+    assert rendered.visible.sum() == 3
+    result = DotTracker(CRS, FIREFLY).process(rendered.image)
+    assert result.status == 'lost' and result.lost.all()          # no prior: which one is missing?
+    hinted = DotTracker(CRS, FIREFLY).process(rendered.image, pose_hint=rendered.T_camera_target)
+    assert hinted.status == 'lost'
+    np.testing.assert_array_equal(hinted.lost, ~rendered.visible)
+
+
+def test_clutter_is_rejected_by_shape():
+    T = transform_from_xyz_rpy_deg([0.002, 0.001, 0.2], [10, 5, 20])
+    rendered = render_target(FIREFLY, CRS, T, NOISY)
+    image = rendered.image.copy()
+    cv2.rectangle(image, (20, 20), (60, 60), 40, -1)                           # square
+    cv2.rectangle(image, (500, 40), (600, 48), 40, -1)                         # bar
+    cv2.circle(image, (560, 400), 30, 40, -1)
+    cv2.circle(image, (575, 400), 26, 200, -1)                                 # crescent
+    cv2.fillPoly(image, [np.array([[80, 400], [130, 380], [110, 450]])], 40)   # triangle
+    result = DotTracker(CRS, FIREFLY).process(image)
+    assert result.status == 'ok'
+    assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.2
+
+
+def test_too_many_dots_is_ambiguous_without_a_prior():
+    T = transform_from_xyz_rpy_deg([0.002, 0.001, 0.2], [10, 5, 20])
+    image = render_target(FIREFLY, CRS, T, NOISY).image.copy()
+    cv2.circle(image, (60, 60), 15, 40, -1, cv2.LINE_AA)
+    result = DotTracker(CRS, FIREFLY).process(image)
+    assert result.status == 'ambiguous' and 'found 5' in result.reason
+
+
+@pytest.mark.parametrize('encoding', ['bgr8', 'rgb8'])
+def test_light_dots_on_dark_in_colour(encoding):
+    target = DotTarget(CRS.points, CRS.dot_diameters, 'light_on_dark')
+    T = transform_from_xyz_rpy_deg([0.002, 0.001, 0.2], [25, -10, 70])
+    options = RenderOptions(encoding='bgr8', noise_sigma=3.0, lighting_gradient=0.3)
+    rendered = render_target(FIREFLY, target, T, options)
+    image = rendered.image if encoding == 'bgr8' else np.ascontiguousarray(rendered.image[..., ::-1])
+    result = DotTracker(target, FIREFLY).process(image, encoding)
+    assert result.status == 'ok'
+    assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.2
+
+
+# ---------------------------------------------------------------- statuses, never exceptions
+GOOD = render_target(FIREFLY, CRS, transform_from_xyz_rpy_deg([0, 0, 0.2], [0, 0, 0]), NOISY).image
+
+
+@pytest.mark.parametrize('image, encoding, expected', [
+    (None, 'mono8', 'numpy array'),
+    (np.zeros((0, 0), np.uint8), 'mono8', 'empty'),
+    (np.zeros((480, 640), np.uint8), 'mono8', 'all black'),
+    (np.full((480, 640), 255, np.uint8), 'mono8', 'saturated'),
+    (np.full((480, 640), 128, np.uint8), 'mono8', 'no contrast'),
+    (GOOD.astype(np.float32), 'mono8', 'float32'),
+    (GOOD.astype(np.uint16) * 256, 'mono8', 'uint16'),
+    (GOOD[:240, :320].copy(), 'mono8', '320x240'),
+    (cv2.cvtColor(GOOD, cv2.COLOR_GRAY2BGR), 'mono8', 'does not match'),
+    (GOOD, 'bgr8', 'does not match'),
+    (GOOD, 'yuv422', 'unsupported encoding'),
+], ids=['none', 'empty', 'black', 'saturated', 'uniform', 'float', '16-bit', 'size', 'channels',
+        'mono-as-bgr', 'encoding'])
+def test_bad_images_get_a_status_and_a_reason(image, encoding, expected):
+    tracker = DotTracker(CRS, FIREFLY)
+    result = tracker.process(image, encoding)
+    assert result.status == 'bad_image' and expected in result.reason
+    assert result.lost.all() and result.pose is None and result.time_ms >= 0
+    assert tracker.process(GOOD).status == 'ok'          # and the tracker still works
+
+
+def test_images_without_the_target_are_lost():
+    tracker = DotTracker(CRS, FIREFLY)
+    blank = render_target(FIREFLY, CRS, transform_from_xyz_rpy_deg([0, 0, -0.2], [0, 0, 0]), NOISY).image
+    assert tracker.process(blank).status == 'lost'
+    noise = np.random.default_rng(0).integers(0, 256, (480, 640)).astype(np.uint8)
+    assert tracker.process(noise).status in TRACK_STATUSES[1:3]
+
+
+def test_unknown_or_bad_tracker_options_are_config_errors():
+    with pytest.raises(ConfigError, match='threshhold'):
+        DotTracker(CRS, FIREFLY, threshhold=3)
+    with pytest.raises(ConfigError, match='block_size'):
+        DotTracker(CRS, FIREFLY, block_size=10)
+    with pytest.raises(ConfigError, match='pose_method'):
+        DotTracker(CRS, FIREFLY, pose_method='dlt')

@@ -203,7 +203,12 @@ def _controller_camera(value, camera: PinholeCamera) -> PinholeCamera:
     merged = {'width': camera.width, 'height': camera.height, 'fx': camera.fx, 'fy': camera.fy,
               'cx': camera.cx, 'cy': camera.cy, 'distortion': list(camera.distortion)}
     merged.update(value)
-    return PinholeCamera.from_dict(merged, 'controller_camera')
+    try:
+        return PinholeCamera.from_dict(merged, 'controller_camera')
+    except ConfigError as exc:  # PinholeCamera's own checks say 'camera:'
+        message = str(exc)
+        raise ConfigError(message if message.startswith('controller_camera')
+                          else 'controller_' + message) from None
 
 
 def _target_points(value) -> np.ndarray:

@@ -53,7 +53,7 @@ def test_finds_the_target_and_writes_json_and_debug_image(image_file, tmp_path):
 def test_lost_dots_are_null_and_exit_1(tmp_path):
     away = transform_from_xyz_rpy_deg([0.3, 0, 0.2], [0, 0, 0])      # the target is beside the view
     rendered = render_target(load_camera_info(CAMERA_INFO), load_target(TARGET), away,
-                             RenderOptions(noise_sigma=3.0, texture_amplitude=0.05))
+                             RenderOptions(noise_sigma=3.0, texture_amplitude=0.05, seed=2))
     path, out = tmp_path / 'empty.png', tmp_path / 'out.json'
     cv2.imwrite(str(path), rendered.image)
     done = run(path, '--camera-info', CAMERA_INFO, '--target', TARGET, '--json', out)

@@ -16,7 +16,7 @@ CONFIG = Path(__file__).resolve().parents[1] / 'config'
 FIREFLY = PinholeCamera(640, 480, 1395.92, 1397.88, 296.54, 266.04)
 DISTORTED = FIREFLY.with_intrinsics(distortion=(-0.4, 0.2, 0.001, -0.0005, 0.0))
 CRS = load_target(CONFIG / 'targets' / 'crs_a255_dots.yaml')
-NOISY = RenderOptions(noise_sigma=3.0, lighting_gradient=0.3, lighting_direction_deg=30.0)
+NOISY = RenderOptions(noise_sigma=3.0, lighting_gradient=0.3, lighting_direction_deg=30.0, seed=11)
 
 
 def rms(a, b) -> float:
@@ -234,7 +234,7 @@ def test_too_many_dots_is_ambiguous_without_a_prior():
 def test_light_dots_on_dark_in_colour(encoding):
     target = DotTarget(CRS.points, CRS.dot_diameters, 'light_on_dark')
     T = transform_from_xyz_rpy_deg([0.002, 0.001, 0.2], [25, -10, 70])
-    options = RenderOptions(encoding='bgr8', noise_sigma=3.0, lighting_gradient=0.3)
+    options = RenderOptions(encoding='bgr8', noise_sigma=3.0, lighting_gradient=0.3, seed=4)
     rendered = render_target(FIREFLY, target, T, options)
     image = rendered.image if encoding == 'bgr8' else np.ascontiguousarray(rendered.image[..., ::-1])
     result = DotTracker(target, FIREFLY).process(image, encoding)

@@ -35,6 +35,8 @@ TRACK_STATUSES = ('ok', 'lost', 'ambiguous', 'bad_image')
 IMAGE_ENCODINGS = ('mono8', 'bgr8', 'rgb8')
 #: Order candidates tried when the sizes alone do not give a consistent order (all n! orders).
 MAX_POINTS_FOR_ORDER_SEARCH = 5
+#: The dot's interior level is fitted by a plane over a disc at least this wide, else by a constant.
+MIN_PLANE_RADIUS_PX = 3
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-12)
 
 
@@ -49,12 +51,12 @@ class TrackerOptions:
     min_area_px: float = 12.0
     max_area_fraction: float = 0.25         # of the image
     min_circularity: float = 0.96           # area / area of the ellipse of equal second moments
-    min_convexity: float = 0.92             # area / area of the convex hull
+    min_convexity: float = 0.8              # area / area of the convex hull (pixel steps of thin dots: ~0.85)
     max_axis_ratio: float = 4.0             # of that ellipse (4: a dot seen 75° off its normal)
     max_candidates: int = 64                # more dot-like blobs than this: the image is reported cluttered
-    edge_px: int = 3                        # the centroid mask grows this far around the blob (edge, blur)
-    ring_px: int = 3                        # width of the background ring around that mask
-    search_margin_px: float = 12.0          # tracking window margin around the dot and its motion
+    edge_px: int = 3                        # the centroid disc reaches this far beyond the dot (edge, blur)
+    ring_px: int = 3                        # width of the background ring around that disc
+    search_margin_px: float = 1.5           # tracking: how far a dot may be off its predicted position
     max_reprojection_error_px: float = 4.0  # above it the order or a detection is taken to be wrong
     correct_perspective_bias: bool = True
     bias_iterations: int = 1
@@ -90,7 +92,7 @@ class TrackResult:
 class _Blob:
     centroid: np.ndarray   # (2,) distorted image pixels
     area: float            # coverage area, pixels²
-    size: float            # largest side of the bounding box, pixels
+    semi_axes: tuple       # (a, b) of the ellipse of equal second moments, pixels
 
 
 class DotTracker:
@@ -107,8 +109,10 @@ class DotTracker:
         if self.options.pose_method in ('ippe', 'homography') and not target.planar:
             raise ConfigError(f'pose_method: {self.options.pose_method} needs a coplanar target')
         self.camera = camera
-        self._kernels = {r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-                         for r in {self.options.edge_px, 2}}
+        edge = 2 * self.options.edge_px + 1
+        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (edge, edge))
+        self._mask_cache = {}
+        self._coordinates = np.arange(4096, dtype=np.float32)
         self.reset()
 
     def set_camera(self, camera: PinholeCamera):
@@ -121,7 +125,8 @@ class DotTracker:
         """Forget the track: the next frame is searched from scratch."""
         self._last_px = None        # (n, 2) distorted centroids of the last frame, NaN where lost
         self._velocity = None       # (n, 2) px per frame
-        self._sizes = None          # (n,) blob sizes, px
+        self._axes = None           # (n, 2) semi-axes of the dots, px
+        self._areas = None          # (n,) coverage areas, px²
         self._pose = None           # last T_camera_target
 
     # ------------------------------------------------------------------ frame
@@ -131,15 +136,13 @@ class DotTracker:
         gray, reason = self._check_image(image, encoding)
         if gray is None:
             return self._result('bad_image', reason, start)
-        if self.target.polarity == 'dark_on_light':
-            gray = cv2.bitwise_not(gray)      # from here on the dots are bright
         n = len(self.target.points)
         if pose_hint is not None:
             blobs, reason = self._order_by_prior(self._detect(gray)[0],
                                                  self.project(np.asarray(pose_hint, dtype=float)))
         elif self._last_px is not None:
             predicted = self._predict()
-            blobs, reason = self._search_windows(gray, predicted), ''
+            blobs, reason = self._track_dots(gray, predicted), ''
             inside = self._inside(predicted)
             if any(b is None and inside[i] for i, b in enumerate(blobs)):
                 blobs, reason = self._order_by_prior(self._detect(gray)[0], predicted)
@@ -180,7 +183,8 @@ class DotTracker:
         self._last_px = image_px
         self._velocity = np.where(np.isfinite(previous - image_px), image_px - previous, 0.0) \
             if previous is not None else np.zeros((n, 2))
-        self._sizes = np.array([b.size if b is not None else np.nan for b in blobs])
+        self._axes = np.array([b.semi_axes if b is not None else (np.nan, np.nan) for b in blobs])
+        self._areas = np.array([b.area if b is not None else np.nan for b in blobs])
         self._pose = pose.T_camera_target if pose is not None else None
         lost = ~found
         if lost.any():
@@ -227,105 +231,144 @@ class DotTracker:
             return None, 'image has no contrast'
         return np.ascontiguousarray(gray), ''
 
-    # ------------------------------------------------------------------ detection
+    # ------------------------------------------------------------------ detection and measurement
     def _detect(self, gray: np.ndarray):
         """Dot-like blobs of the whole frame, and a reason if the frame is too cluttered to use."""
         o = self.options
         block = o.block_size or (min(gray.shape) // 2) | 1
-        binary = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY,
-                                       block, -o.threshold_offset)
+        dark = self.target.polarity == 'dark_on_light'
+        binary = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                       cv2.THRESH_BINARY_INV if dark else cv2.THRESH_BINARY, block,
+                                       o.threshold_offset if dark else -o.threshold_offset)
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        shapes = [shape for shape in map(self._dot_shape, contours) if shape is not None]
+        if len(shapes) > o.max_candidates:
+            return [], f'more than {o.max_candidates} dot-like blobs: cluttered or noisy image'
         blobs = []
-        for contour in contours:
-            if self._dot_like(contour, gray.shape, gray.size):
-                blob = self._measure(gray, binary, contour, (0, 0))
-                if blob is not None:
-                    blobs.append(blob)
-                    if len(blobs) > o.max_candidates:
-                        return [], f'more than {o.max_candidates} dot-like blobs: cluttered or noisy image'
+        for i, (centre, a, b) in enumerate(shapes):
+            reach = a + o.edge_px + o.ring_px + 2
+            crowded = any(np.abs(other[0] - centre).max() < reach + other[1]
+                          for j, other in enumerate(shapes) if j != i)
+            blob = self._measure(gray, centre, a, b, 1.0, binary if crowded else None)
+            if blob is not None:
+                blobs.append(blob)
         return blobs, ''
 
-    def _dot_like(self, contour: np.ndarray, region_shape: tuple, image_area: int) -> bool:
-        """Area, circularity, convexity, axis ratio, and not clipped by the edge of its region."""
+    def _dot_shape(self, contour: np.ndarray):
+        """(centre, semi-axes a >= b) of a contour that passes area, axis ratio, circularity and convexity
+        and does not touch the image border (a clipped dot is not measurable); else None."""
         o = self.options
         x, y, w, h = cv2.boundingRect(contour)
-        if x == 0 or y == 0 or x + w == region_shape[1] or y + h == region_shape[0]:
-            return False      # clipped by the image border or the search window: not measurable
+        if x == 0 or y == 0 or x + w == self.camera.width or y + h == self.camera.height:
+            return None
         m = cv2.moments(contour)
         area = m['m00']
-        if area < o.min_area_px or area > o.max_area_fraction * image_area:
-            return False
+        if area < o.min_area_px or area > o.max_area_fraction * self.camera.width * self.camera.height:
+            return None
         # eigenvalues of the covariance of the blob (times its area): the ellipse of equal moments
         half_trace, det = (m['mu20'] + m['mu02']) / 2, m['mu20'] * m['mu02'] - m['mu11'] ** 2
         root = np.sqrt(max(half_trace ** 2 - det, 0.0))
         low, high = half_trace - root, half_trace + root
         if low <= 0 or high > o.max_axis_ratio ** 2 * low:
-            return False
+            return None
         if area * area / (4.0 * np.pi * np.sqrt(det)) < o.min_circularity:
-            return False
-        return area >= o.min_convexity * cv2.contourArea(cv2.convexHull(contour))
+            return None
+        if area < o.min_convexity * cv2.contourArea(cv2.convexHull(contour)):
+            return None
+        return np.array([m['m10'], m['m01']]) / area, 2 * np.sqrt(high / area), 2 * np.sqrt(low / area)
 
-    def _measure(self, gray: np.ndarray, binary: np.ndarray, contour: np.ndarray, offset: tuple):
-        """Sub-pixel centroid and coverage area of one blob; `binary` covers gray from `offset` (x, y)."""
-        o = self.options
-        x, y, w, h = cv2.boundingRect(contour)
-        pad = o.edge_px + o.ring_px
-        xa, ya = max(x - pad, 0), max(y - pad, 0)
-        xb, yb = min(x + w + pad, binary.shape[1]), min(y + h + pad, binary.shape[0])
-        own = np.zeros((yb - ya, xb - xa), dtype=np.float32)     # float32 masks: fast cv2.moments
-        cv2.drawContours(own, [contour], -1, 1.0, cv2.FILLED, offset=(-xa, -ya))
-        edge = cv2.dilate(own, self._kernels[o.edge_px])
-        clear = cv2.threshold(cv2.dilate(binary[ya:yb, xa:xb], self._kernels[o.edge_px]), 0, 1,
-                              cv2.THRESH_BINARY_INV)[1].astype(np.float32)
-        interior = cv2.erode(own, self._kernels[2])
-        ox, oy = offset
-        patch = gray[oy + ya:oy + yb, ox + xa:ox + xb].astype(np.float32)
-        background = _plane(patch, clear)
-        foreground = _plane(patch, interior if cv2.countNonZero(interior) >= 10 else own)
-        if background is None or foreground is None:
-            return None
-        contrast = [foreground[0] - background[0] + (foreground[1] - background[1]) * u
-                    + (foreground[2] - background[2]) * v for u in (0, xb - xa - 1) for v in (0, yb - ya - 1)]
-        if min(contrast) < o.min_contrast:      # a plane's minimum over a rectangle is at a corner
-            return None
-        u = np.arange(xb - xa, dtype=np.float32)[None, :]
-        v = np.arange(yb - ya, dtype=np.float32)[:, None]
-        bg = background[0] + background[1] * u + background[2] * v
-        weight = (patch - bg) / (foreground[0] + foreground[1] * u + foreground[2] * v - bg)
-        m = cv2.moments(weight * edge)
-        if m['m00'] <= 0:
-            return None
-        centroid = np.array([m['m10'] / m['m00'] + ox + xa, m['m01'] / m['m00'] + oy + ya])
-        return _Blob(centroid, float(m['m00']), float(max(w, h)))
+    def _measure(self, gray: np.ndarray, centre: np.ndarray, a: float, b: float, margin: float,
+                 exclude: Optional[np.ndarray] = None):
+        """Sub-pixel centroid, coverage area and semi-axes of the dot near `centre` (semi-axes a, b
+        known to within `margin` px of its position); None if no such dot is there, whole and contrasted.
 
-    def _search_windows(self, gray: np.ndarray, predicted: np.ndarray) -> list:
-        """For each predicted dot, the dot-like blob nearest to the prediction in a window around it."""
+        Coverage c = (I - bg)/(fg - bg) summed over the disc of radius a + margin + edge_px around the
+        centre, bg a plane fitted to the ring outside it (minus `exclude`d blobs), fg one fitted to the
+        disc of radius b - margin - 1.5 inside the dot. When the result is farther than `margin` from
+        `centre`, measured again around the result (3 tries).
+        """
         o = self.options
+        dark = self.target.polarity == 'dark_on_light'
         height, width = gray.shape
+        for _ in range(3):
+            r_weight = int(np.ceil(a + margin + o.edge_px))
+            r_inner = max(int(b - margin - 1.5), 1)
+            R = r_weight + o.ring_px
+            cx, cy = int(round(centre[0])), int(round(centre[1]))
+            if cx - r_weight < 0 or cy - r_weight < 0 or cx + r_weight >= width or cy + r_weight >= height:
+                return None       # the dot may be clipped by the image border
+            x0, y0, x1, y1 = max(cx - R, 0), max(cy - R, 0), min(cx + R + 1, width), min(cy + R + 1, height)
+            masks = self._masks(r_weight, r_inner, R)
+            cut = (slice(y0 - cy + R, y1 - cy + R), slice(x0 - cx + R, x1 - cx + R))
+            whole = (x1 - x0, y1 - y0) == (2 * R + 1, 2 * R + 1)
+            patch = gray[y0:y1, x0:x1]
+            patch = np.float32(255.0) - patch if dark else patch.astype(np.float32)
+            ring = masks['ring'][cut]
+            if exclude is not None:
+                clear = cv2.dilate(exclude[y0:y1, x0:x1], self._kernel) == 0
+                ring = ring * clear
+            background = _plane(patch, ring, masks['ring_moments'] if whole and exclude is None else None)
+            foreground = _plane(patch, masks['inner'][cut], masks['inner_moments'] if whole else None,
+                                planar=r_inner >= MIN_PLANE_RADIUS_PX)
+            if background is None or foreground is None:
+                return None
+            u, v = self._coordinates[None, :x1 - x0], self._coordinates[:y1 - y0, None]
+            bg = background[0] + background[1] * u + background[2] * v
+            contrast = foreground - np.asarray(background)
+            if contrast[0] + contrast[1] * (cx - x0) + contrast[2] * (cy - y0) < o.min_contrast:
+                return None
+            m = cv2.moments((patch - bg) / (foreground[0] + foreground[1] * u + foreground[2] * v - bg)
+                            * masks['weight'][cut])
+            if m['m00'] <= 0:
+                return None
+            found = np.array([m['m10'] / m['m00'] + x0, m['m01'] / m['m00'] + y0])
+            half_trace = (m['mu20'] + m['mu02']) / (2 * m['m00'])
+            det = (m['mu20'] * m['mu02'] - m['mu11'] ** 2) / m['m00'] ** 2
+            root = np.sqrt(max(half_trace ** 2 - det, 0.0))
+            if half_trace + root <= 0:
+                return None       # the 'dot' is noise
+            semi_axes = 2 * np.sqrt(half_trace + root), 2 * np.sqrt(max(half_trace - root, 0.0))
+            shift = float(np.abs(found - centre).max())
+            if shift <= margin:
+                return _Blob(found, float(m['m00']), semi_axes)
+            # the dot is not where it was assumed to be (and may have been cut): measure again there
+            centre, a, b, margin = found, max(a, semi_axes[0]), max(b, semi_axes[1]), shift
+        return None
+
+    def _masks(self, r_weight: int, r_inner: int, R: int) -> dict:
+        """Float32 disc (weights), inner disc (fg plane) and ring (bg plane) masks of a (2R+1)² patch,
+        with the geometric moments of the last two; cached by size."""
+        key = (r_weight, r_inner, R)
+        if key not in self._mask_cache:
+            y, x = np.mgrid[-R:R + 1, -R:R + 1]
+            r2 = x * x + y * y
+            masks = {'weight': (r2 <= r_weight ** 2).astype(np.float32),
+                     'inner': (r2 <= r_inner ** 2).astype(np.float32),
+                     'ring': ((r2 > (r_weight + 1) ** 2) & (r2 <= R ** 2)).astype(np.float32)}
+            masks['ring_moments'] = cv2.moments(masks['ring'])
+            masks['inner_moments'] = cv2.moments(masks['inner'])
+            self._mask_cache[key] = masks
+        return self._mask_cache[key]
+
+    def _track_dots(self, gray: np.ndarray, predicted: np.ndarray) -> list:
+        """Each dot measured around its predicted position (its search window); None when it is not
+        there, or when another dot is so close that the windows overlap (then the whole frame is searched)."""
+        o = self.options
         gates = _gates(predicted)
+        axes = np.where(np.isfinite(self._axes), self._axes, np.nanmax(self._axes, axis=0))
+        reach = axes[:, 0] + o.search_margin_px + o.edge_px + o.ring_px + 1
+        crowded = 2 * gates < reach + axes[:, 0].max()
         blobs = []
         for i, p in enumerate(predicted):
-            size = self._sizes[i] if np.isfinite(self._sizes[i]) else np.nanmax(self._sizes)
-            half = 0.75 * size + o.search_margin_px + np.abs(self._velocity[i]).max()
-            x0, y0 = int(max(p[0] - half, 0)), int(max(p[1] - half, 0))
-            x1, y1 = int(min(p[0] + half + 1, width)), int(min(p[1] + half + 1, height))
-            if not np.all(np.isfinite(p)) or x1 - x0 < 5 or y1 - y0 < 5:
-                blobs.append(None)
-                continue
-            window = gray[y0:y1, x0:x1]
-            _, binary = cv2.threshold(window, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-            contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            best = None
-            for contour in contours:
-                if not self._dot_like(contour, binary.shape, gray.size):
-                    continue
-                blob = self._measure(gray, binary, contour, (x0, y0))
-                if blob is None:
-                    continue
-                distance = np.linalg.norm(blob.centroid - p)
-                if distance < gates[i] and (best is None or distance < best[0]):
-                    best = (distance, blob)
-            blobs.append(best[1] if best else None)
+            blob = None
+            if not crowded[i] and np.isfinite(p[0]):
+                blob = self._measure(gray, p, axes[i, 0], axes[i, 1], o.search_margin_px)
+            if blob is not None:
+                grown = blob.area / self._areas[i]      # NaN when the dot was lost in the last frame
+                far = np.linalg.norm(blob.centroid - p) >= gates[i]
+                if far or (np.isfinite(grown) and not 0.5 < grown < 2.0):
+                    blob = None
+            blobs.append(blob)
         return blobs
 
     # ------------------------------------------------------------------ ordering
@@ -471,14 +514,17 @@ class DotTracker:
         return points, pose
 
 
-def _plane(patch: np.ndarray, mask: np.ndarray):
-    """Least-squares plane (a, b, c): a + b·u + c·v in patch coordinates, through the mask's pixels."""
-    g = cv2.moments(mask)
+def _plane(patch: np.ndarray, mask: np.ndarray, geometric: Optional[dict] = None, planar: bool = True):
+    """Least-squares plane (a, b, c): a + b·u + c·v in patch coordinates, through the mask's pixels
+    (float32 0/1); `geometric`: cv2.moments of the mask when already known; planar=False: a constant."""
+    g = geometric or cv2.moments(mask)
     n, su, sv, suu, suv, svv = g['m00'], g['m10'], g['m01'], g['m20'], g['m11'], g['m02']
     if n < 3:
         return None
     i = cv2.moments(patch * mask)
     si, sui, svi = i['m00'], i['m10'], i['m01']
+    if not planar:
+        return si / n, 0.0, 0.0
     # Cramer's rule on the 3x3 normal equations
     c00, c01, c02 = suu * svv - suv * suv, suv * sv - su * svv, su * suv - suu * sv
     det = n * c00 + su * c01 + sv * c02

@@ -62,7 +62,7 @@ def plot_trajectory(trajectory: Trajectory, out_dir, title: str) -> list:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t = trajectory.times
-    fig = plt.figure(figsize=(9.0, 7.0))
+    fig = plt.figure(figsize=(8.0, 6.0))
     fig.suptitle(title, fontsize=10)
     ax = fig.add_subplot(2, 2, 1)
     plot_image_trajectories(ax, trajectory)
@@ -86,7 +86,7 @@ def plot_trajectory(trajectory: Trajectory, out_dir, title: str) -> list:
     ax.set_title('(d) camera velocities', fontsize=9)
     fig.tight_layout()
     path = out_dir / f'{file_stem(title)}.png'
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs={'optimize': True})
     plt.close(fig)
     return [path]
 
@@ -105,6 +105,6 @@ def plot_alpha_sweep(trajectories, labels, out_path, title: str) -> Path:
         ax = fig.add_subplot(2, n, n + k + 1, projection='3d')
         plot_camera_path(ax, trajectory)
     fig.tight_layout()
-    fig.savefig(out_path, dpi=DPI)
+    fig.savefig(out_path, dpi=DPI, pil_kwargs={'optimize': True})
     plt.close(fig)
     return out_path

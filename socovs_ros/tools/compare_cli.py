@@ -1,0 +1,528 @@
+"""socovs-compare: SOCO, IBVS and PBVS on every case -> docs/reproduction.md and docs/figures/.
+
+    socovs-compare                  # every case and sweep (about 2 minutes): rewrites the doc and figures
+    socovs-compare --search-case5   # the seeded sweep for an IBVS local minimum -> docs/case5_search.md
+
+The doc is written deterministically: same code, same cases, same machine -> same bytes (no dates, no
+timings; solver timings are in `make bench`).
+"""
+import os
+import platform
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import invert_transform, rotation_z, transform, transform_points, \
+    xyz_rpy_deg_from_transform
+from socovs_ros.core.scenario import load_scenario
+from socovs_ros.core.servo import METHODS
+from socovs_ros.tools.sim_cli import OneLineParser, simulate
+
+ROOT = Path(__file__).resolve().parents[2]
+CASE_NAMES = ('case1_general', 'case2_rot90_border', 'case3_rot180', 'case4_rot180_border',
+              'case5_ibvs_local_minimum', 'case6_noncoplanar', 'case7_noisy_miscalibrated',
+              'case8_noisy_translation', 'exp1_translation', 'exp2_pitch', 'exp3_rot60')
+#: The paper's figures of runs: (case, method, figure).
+FIGURES = (('case1_general', 'soco', 'Fig. 4'), ('case1_general', 'ibvs', 'Fig. 5'),
+           ('case1_general', 'pbvs', 'Fig. 6'), ('case2_rot90_border', 'soco', 'Fig. 7'),
+           ('case3_rot180', 'soco', 'Fig. 8'), ('case3_rot180', 'ibvs', 'Fig. 9'),
+           ('case3_rot180', 'pbvs', 'Fig. 10'), ('case4_rot180_border', 'soco', 'Fig. 11'),
+           ('case5_ibvs_local_minimum', 'ibvs', 'Fig. 12'), ('case5_ibvs_local_minimum', 'pbvs', 'Fig. 13'),
+           ('case5_ibvs_local_minimum', 'soco', 'Fig. 14'), ('case6_noncoplanar', 'soco', 'Fig. 15'),
+           ('case7_noisy_miscalibrated', 'soco', 'Fig. 16'), ('case8_noisy_translation', 'soco', 'Fig. 17'),
+           ('exp1_translation', 'soco', 'Fig. 19'), ('exp2_pitch', 'soco', 'Fig. 20'),
+           ('exp3_rot60', 'soco', 'Fig. 21'), ('exp3_rot60', 'ibvs', 'Fig. 22'),
+           ('exp3_rot60', 'pbvs', 'Fig. 23'))
+#: Figs. 2-3 sweep α over these; see ALPHA_NOTE for the factor f applied too.
+PAPER_ALPHAS = (0.01, 0.1, 1.0, 10.0)
+LAMBDAS = (0.9, 0.95, 0.975, 0.99)
+#: "within 5%": the test of the paper's "similar to" claims
+SIMILAR = 0.05
+#: an IBVS run has stalled in a local minimum when its last twist is this small with image error left
+STALL_SPEED = 1e-9
+STALL_ERROR_PX = 1.0
+
+
+@dataclass
+class Claim:
+    """One claim of the paper, what was measured, and whether it reproduced."""
+
+    where: str
+    claim: str
+    measured: str
+    reproduced: bool
+
+
+def machine() -> str:
+    """The OS, CPU and Python the numbers come from."""
+    try:
+        system = platform.freedesktop_os_release()['PRETTY_NAME']
+    except (OSError, KeyError):
+        system = f'{platform.system()} {platform.release()}'
+    return f'{system}, {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}'
+
+
+def run_cases(cases_dir: Path, progress):
+    """({case: {method: SimulationResult}}, {case: Scenario}) for every case and method."""
+    runs, scenarios = {}, {}
+    for name in CASE_NAMES:
+        scenarios[name] = load_scenario(cases_dir / f'{name}.yaml')
+        runs[name] = {}
+        for method in METHODS:
+            result = runs[name][method] = simulate(scenarios[name], method)
+            progress(f'  {name:26s} {method:4s} {result.status} after {result.steps} ticks')
+    return runs, scenarios
+
+
+def run_alpha_sweep(scenario, scale: float) -> dict:
+    """SOCO with each α of PAPER_ALPHAS and of PAPER_ALPHAS·scale."""
+    alphas = sorted(set(PAPER_ALPHAS) | {a * scale for a in PAPER_ALPHAS})
+    return {a: simulate(replace(scenario, controller=scenario.controller.replace(alpha=a))) for a in alphas}
+
+
+def run_lambda_sweep(scenario) -> dict:
+    return {lam: simulate(replace(scenario, controller=scenario.controller.replace(error_reduction_rate=lam)))
+            for lam in LAMBDAS}
+
+
+def joined(values, spec: str) -> str:
+    return ', '.join(format(v, spec) for v in values)
+
+
+def bounds_text(metrics) -> str:
+    flag = metrics['visibility_violated']
+    return '-' if flag is None else ('violated' if flag else 'held')
+
+
+def within(value: float, reference: float, tolerance: float = SIMILAR) -> bool:
+    return abs(value - reference) <= tolerance * abs(reference)
+
+
+def stalled(result) -> bool:
+    """Zero velocity with image error left at the end of the run (a local minimum of the control law)."""
+    twists = result.trajectory.twists
+    last = np.linalg.norm(twists[-2]) if len(twists) > 1 else np.inf
+    return result.status == 'max_steps' and last < STALL_SPEED and \
+        result.metrics['final_feature_error_px'] > STALL_ERROR_PX
+
+
+def evaluate_claims(runs, alpha_runs, lambda_runs, scale) -> list:
+    """Each claim of sections 5-6 judged on the measured runs."""
+    def m(case, method):
+        return runs[case][method].metrics
+
+    def done(case, method):
+        return runs[case][method].status == 'converged'
+
+    claims = []
+    add = claims.append
+    s, i, p = m('case1_general', 'soco'), m('case1_general', 'ibvs'), m('case1_general', 'pbvs')
+    add(Claim('Case 1, Figs. 4-6', "SOCO's camera path is like PBVS's and its image paths like IBVS's",
+              f'camera path SOCO {s["camera_path_m"]:.3f} m, PBVS {p["camera_path_m"]:.3f} m, '
+              f'IBVS {i["camera_path_m"]:.3f} m; mean image path SOCO {s["feature_path_px_mean"]:.1f} px, '
+              f'IBVS {i["feature_path_px_mean"]:.1f} px, PBVS {p["feature_path_px_mean"]:.1f} px '
+              '(criterion: within 5%)',
+              done('case1_general', 'soco') and within(s['camera_path_m'], p['camera_path_m'])
+              and within(s['feature_path_px_mean'], i['feature_path_px_mean'])))
+    add(Claim('Fig. 6 caption', 'PBVS image trajectories leave the field of view in Case 1',
+              f'smallest margin of a point to the image border {p["min_image_margin_px"]:.1f} px (depends on '
+              'the unpublished initial pose; ours keeps all three methods inside to compare their paths)',
+              p['min_image_margin_px'] < 0))
+    alphas = [a * scale for a in PAPER_ALPHAS]
+    cam = [alpha_runs[a].metrics['camera_path_m'] for a in alphas]
+    feat = [alpha_runs[a].metrics['feature_path_px_mean'] for a in alphas]
+    monotone = all(b <= a * 1.01 for a, b in zip(cam, cam[1:])) and \
+        all(b >= a * 0.99 for a, b in zip(feat, feat[1:]))
+    add(Claim('Section 5, Figs. 2-3', 'growing α moves SOCO from IBVS-like to PBVS-like paths',
+              f'α = {joined(alphas, "g")}: camera path {joined(cam, ".3f")} m, '
+              f'mean image path {joined(feat, ".1f")} px (criterion: monotone, the smallest α '
+              "within 5% of IBVS's image path, the largest within 5% of PBVS's camera path)",
+              all(r.status == 'converged' for r in alpha_runs.values()) and monotone
+              and within(feat[0], i['feature_path_px_mean']) and within(cam[-1], p['camera_path_m'])))
+    ticks = [r.steps for r in lambda_runs.values()]
+    add(Claim('Section 5', 'a smaller λ gives a faster response',
+              'Case 1 SOCO ticks to converge: ' + ', '.join(f'λ = {lam:g}: {r.steps}'
+                                                            for lam, r in lambda_runs.items()),
+              all(r.status == 'converged' for r in lambda_runs.values())
+              and all(a < b for a, b in zip(ticks, ticks[1:]))))
+    for case, where in (('case2_rot90_border', 'Case 2, Fig. 7'), ('case4_rot180_border', 'Case 4, Fig. 11')):
+        s = m(case, 'soco')
+        add(Claim(where, 'SOCO converges with every point inside the 10-500 px bounds',
+                  f'SOCO {s["status"]}, bounds {bounds_text(s)}, smallest margin to the image border '
+                  f'{s["min_image_margin_px"]:.1f} px, retreat {s["max_retreat_m"]:.3f} m',
+                  done(case, 'soco') and s['visibility_violated'] is False))
+        add(Claim(where, 'PBVS loses the image points', f'PBVS {m(case, "pbvs")["status"]}',
+                  m(case, 'pbvs')['status'] == 'features_lost'))
+    i2 = m('case2_rot90_border', 'ibvs')
+    add(Claim('Case 2', 'IBVS converges (straight image lines, with camera retreat)',
+              f'IBVS {i2["status"]}, retreat {i2["max_retreat_m"]:.3f} m',
+              done('case2_rot90_border', 'ibvs')))
+    for case, where in (('case3_rot180', 'Case 3, Fig. 9'), ('case4_rot180_border', 'Case 4')):
+        i3 = m(case, 'ibvs')
+        add(Claim(where, 'IBVS fails: the camera retreats towards infinity',
+                  f'IBVS {i3["status"]} after {i3["steps"]} ticks, retreat {i3["max_retreat_m"]:.1f} m '
+                  '(criterion: not converged, retreat over 1 m)',
+                  not done(case, 'ibvs') and i3['max_retreat_m'] > 1.0))
+    p3, s3 = m('case3_rot180', 'pbvs'), m('case3_rot180', 'soco')
+    add(Claim('Case 3, Fig. 10', 'PBVS converges with a slight camera retreat',
+              f'PBVS {p3["status"]}, retreat {p3["max_retreat_m"]:.3f} m (a pure rotation for PBVS here)',
+              done('case3_rot180', 'pbvs') and p3['max_retreat_m'] > 0.0))
+    add(Claim('Case 3, Fig. 8', 'SOCO converges without camera retreat',
+              f'SOCO {s3["status"]} after {s3["steps"]} ticks, retreat {s3["max_retreat_m"]:.3f} m '
+              '(criterion: below 0.05 m)', done('case3_rot180', 'soco') and s3['max_retreat_m'] < 0.05))
+    i5, p5, s5 = (runs['case5_ibvs_local_minimum'][k] for k in ('ibvs', 'pbvs', 'soco'))
+    add(Claim('Case 5, Fig. 12', 'IBVS is stuck in a local minimum: zero velocity, image error left',
+              f'IBVS {i5.status}: last |v| {np.linalg.norm(i5.trajectory.twists[-2]):.1e}, image error '
+              f'{i5.metrics["final_feature_error_px"]:.1f} px, pose error '
+              f'{i5.metrics["final_position_error_m"]:.2f} m / '
+              f'{i5.metrics["final_rotation_error_deg"]:.1f}°',
+              stalled(i5)))
+    add(Claim('Case 5, Fig. 13', 'PBVS avoids the local minimum but the points leave the image',
+              f'PBVS {p5.status}', p5.status == 'features_lost'))
+    add(Claim('Case 5, Fig. 14', 'SOCO avoids the local minimum and converges',
+              f'SOCO {s5.status} after {s5.steps} ticks', s5.status == 'converged'))
+    for case, where, what in (('case6_noncoplanar', 'Case 6, Fig. 15', 'with non-coplanar points'),
+                              ('case7_noisy_miscalibrated', 'Case 7, Fig. 16', 'with noise, miscalibrated'),
+                              ('case8_noisy_translation', 'Case 8, Fig. 17', 'in the noisy translation')):
+        s = m(case, 'soco')
+        add(Claim(where, f'SOCO converges {what}',
+                  f'SOCO {s["status"]} after {s["steps"]} ticks: {s["final_feature_error_px"]:.2f} px, '
+                  f'{s["final_position_error_m"] * 1000:.1f} mm, {s["final_rotation_error_deg"]:.2f}°',
+                  done(case, 'soco')))
+    s, i, p = m('exp3_rot60', 'soco'), m('exp3_rot60', 'ibvs'), m('exp3_rot60', 'pbvs')
+    add(Claim('Experiment 3, Figs. 21-23', "SOCO's image paths are like IBVS's, shorter than PBVS's",
+              f'mean image path SOCO {s["feature_path_px_mean"]:.1f} px, '
+              f'IBVS {i["feature_path_px_mean"]:.1f} px, PBVS {p["feature_path_px_mean"]:.1f} px',
+              within(s['feature_path_px_mean'], i['feature_path_px_mean'])
+              and s['feature_path_px_mean'] < p['feature_path_px_mean']))
+    add(Claim('Experiment 3', "SOCO's camera path is shorter than IBVS's",
+              f'camera path SOCO {s["camera_path_m"] * 1000:.1f} mm, IBVS {i["camera_path_m"] * 1000:.1f} '
+              f'mm, PBVS {p["camera_path_m"] * 1000:.1f} mm, straight {s["camera_straight_m"] * 1000:.1f} mm',
+              s['camera_path_m'] < i['camera_path_m']))
+    add(Claim('Experiment 3', 'IBVS retreats; SOCO and PBVS do not',
+              f'retreat IBVS {i["max_retreat_m"] * 1000:.1f} mm, SOCO {s["max_retreat_m"] * 1000:.1f} mm, '
+              f'PBVS {p["max_retreat_m"] * 1000:.1f} mm (criterion: below 1 mm)',
+              i['max_retreat_m'] > 0.001 and s['max_retreat_m'] < 0.001 and p['max_retreat_m'] < 0.001))
+    return claims
+
+
+CASE_NOTES = {
+    'case1_general': 'translation and rotation; all three methods converge inside the image',
+    'case2_rot90_border': '90° about the optical axis, points 14-18 px from the border, bounds 10-500 px',
+    'case3_rot180': '179° about the optical axis (180° is a tie between both turning directions)',
+    'case4_rot180_border': '179° about the optical axis near the border, bounds 10-500 px',
+    'case5_ibvs_local_minimum': 'first IBVS stall of the seeded sweep (tilted desired view), rounded',
+    'case6_noncoplanar': "90° about the optical axis, the paper's non-coplanar points",
+    'case7_noisy_miscalibrated': "Case 1 with ±2 px noise and the paper's miscalibrated intrinsics",
+    'case8_noisy_translation': '1 m along the optical axis with the noise and miscalibration of Case 7',
+    'exp1_translation': "the paper's pure translation, z sign flipped (the camera moves forward)",
+    'exp2_pitch': '40 mm along y and 5°: applied about the camera x axis (see below)',
+    'exp3_rot60': "60° about the optical axis, the paper's Case 3 desired pose",
+}
+
+ALPHA_NOTE = """α weights the camera-path distance τ_c (pose units: metres and radians) against the
+image-path distance τ_s, which this implementation measures in pixels (eq. (5.1), a pixels per pose
+unit ratio, gives α = {auto:.0f} for Case 1). The paper's values α ∈ {{0.01, 0.1, 1, 10}} only span
+the IBVS-to-PBVS range if its feature distances were in normalised image coordinates (the unit of the
+visual-servoing toolbox it used), i.e. {scale:g} times smaller than pixels here; in pixels they all sit
+at the IBVS end. Both are listed; the figure shows the paper's values times f = {scale:g} px."""
+
+
+def pose_text(T) -> str:
+    xyz, rpy = xyz_rpy_deg_from_transform(T)
+    return f'xyz [{joined(xyz + 0.0, ".4g")}] m, rpy [{joined(rpy + 0.0, ".4g")}]°'
+
+
+def metrics_table(runs) -> list:
+    lines = ['| case | method | status | ticks | final error px / mm / ° | camera path m (straight) | '
+             'image path px (straight) | retreat m | min margin px | bounds | max v m/s | max ω rad/s | α |',
+             '|---|---|---|---:|---|---|---|---:|---:|---|---:|---:|---:|']
+    for case, by_method in runs.items():
+        for method, result in by_method.items():
+            m = result.metrics
+            alpha = '-' if m['alpha'] is None else f'{m["alpha"]:.1f}'
+            lines.append(
+                f'| {case} | {method} | {m["status"]} | {m["steps"]} | {m["final_feature_error_px"]:.2f} / '
+                f'{m["final_position_error_m"] * 1000:.1f} / {m["final_rotation_error_deg"]:.2f} | '
+                f'{m["camera_path_m"]:.3f} ({m["camera_straight_m"]:.3f}) | '
+                f'{m["feature_path_px_mean"]:.1f} ({m["feature_straight_px_mean"]:.1f}) | '
+                f'{m["max_retreat_m"]:.3f} | {m["min_image_margin_px"]:.1f} | {bounds_text(m)} | '
+                f'{m["max_linear_speed"]:.3f} | {m["max_angular_speed"]:.3f} | {alpha} |')
+    return lines
+
+
+def write_figures(runs, alpha_runs, scale, figures_dir: Path) -> None:
+    """The paper's figures of runs and of the α sweep, replacing the PNGs in figures_dir."""
+    from socovs_ros.tools.plots import plot_alpha_sweep, plot_trajectory
+    figures_dir.mkdir(parents=True, exist_ok=True)
+    for old in figures_dir.glob('*.png'):
+        old.unlink()
+    for case, method, _ in FIGURES:
+        plot_trajectory(runs[case][method].trajectory, figures_dir, f'{case} {method}')
+    alphas = [a * scale for a in PAPER_ALPHAS]
+    plot_alpha_sweep([alpha_runs[a].trajectory for a in alphas], [f'α = {a:g}' for a in alphas],
+                     figures_dir / 'alpha_sweep_case1.png',
+                     'Case 1, SOCO: image (top) and camera (bottom) paths')
+
+
+def document(runs, scenarios, alpha_runs, lambda_runs, claims, scale, figures: str) -> str:
+    """The Markdown of docs/reproduction.md."""
+    out = HEADER.format(machine=machine()).splitlines()
+    for name, s in scenarios.items():
+        bounds = '-' if s.image_bounds is None else f'{s.image_bounds[0]:g}-{s.image_bounds[2]:g} px'
+        out.append(f'| {name} | {pose_text(s.desired_pose)} | {pose_text(s.initial_pose)} | {s.noise_px:g} | '
+                   f'{bounds} | {CASE_NOTES[name]} |')
+    out += CLAIMS_INTRO.splitlines()
+    out += [f'| {c.where} | {c.claim} | {c.measured} | {"yes" if c.reproduced else "**no**"} |'
+            for c in claims]
+    out += ['', f'{sum(c.reproduced for c in claims)} of {len(claims)} claims reproduced.']
+    out += TABLE_INTRO.splitlines() + metrics_table(runs)
+    auto = runs['case1_general']['soco'].metrics['alpha']
+    out += ['', '## Figs. 2-3: the weight α (Case 1, SOCO)', '']
+    out += ALPHA_NOTE.format(auto=auto, scale=scale).splitlines()
+    out += ['', '| α | status | ticks | camera path m | mean image path px | retreat m | min margin px |',
+            '|---:|---|---:|---:|---:|---:|---:|']
+    for alpha, result in sorted(alpha_runs.items()):
+        m = result.metrics
+        out.append(f'| {alpha:g} | {m["status"]} | {m["steps"]} | {m["camera_path_m"]:.3f} | '
+                   f'{m["feature_path_px_mean"]:.1f} | {m["max_retreat_m"]:.3f} | '
+                   f'{m["min_image_margin_px"]:.1f} |')
+    out += ['', f'![alpha sweep]({figures}/alpha_sweep_case1.png)', '',
+            '## λ: speed of convergence (Case 1, SOCO)', '',
+            '| λ | status | ticks | camera path m | mean image path px |', '|---:|---|---:|---:|---:|']
+    for lam, result in lambda_runs.items():
+        m = result.metrics
+        out.append(f'| {lam:g} | {m["status"]} | {m["steps"]} | {m["camera_path_m"]:.3f} | '
+                   f'{m["feature_path_px_mean"]:.1f} |')
+    out += ['', 'λ bounds the error decrease per tick, so it sets a number of ticks, not of seconds.', '']
+    out += STATIC_SECTIONS.splitlines() + ['', '## Figures', '']
+    out += [f'- {figure} ({case}, {method}): ![{case} {method}]({figures}/{case}_{method}.png)'
+            for case, method, figure in FIGURES]
+    return '\n'.join(out) + '\n'
+
+
+HEADER = """# Reproducing the paper: SOCO visual servoing vs. IBVS and PBVS
+
+Generated by `.venv/bin/socovs-compare` (it writes this file and `docs/figures/`; about 2 minutes) on
+{machine}. Every number below comes from that command: rerun it to check them. One run:
+`.venv/bin/socovs-sim config/cases/<case>.yaml --method soco|ibvs|pbvs --json out.json --plot out/`.
+Solver timings vary from run to run and are not here: see `make bench`.
+
+## How the simulation works
+
+- The true camera projects the target points; uniform noise in [-noise_px, +noise_px] is added to every
+  coordinate (seeded) and the controller sees those points. Its depths and camera pose come from
+  solvePnP (`vision.pose_estimation.estimate_pose`) of the noisy points through the intrinsics the
+  controller *believes* (`controller_camera`), so noise and calibration errors reach PBVS and SOCO as in
+  the paper.
+- Teaching by showing: s* is what the true camera sees at the desired pose (noise-free); P* and Z* are
+  estimated from s* with the believed intrinsics, exactly like the current pose and depths.
+- The commanded twist moves the true camera by exact rigid-body integration over Δt.
+- Poses are in the target frame, the camera looking along its z axis (θ stays far from ±90°).
+- A run stops when every convergence threshold holds for the true, noise-free state (`converged`), when
+  a point leaves the true image (`features_lost`) or goes behind the camera (`behind_camera`), when the
+  camera is 20x its start distance away (`diverged`), when pose estimation or 5 controller ticks in a
+  row fail (`solver_failed`), or after max_steps.
+- Controllers: SOCO with α of eq. (5.1) at the first tick and the feature error weighted 1/f inside the
+  cone (3.17); IBVS v = -(gain/Δt)·L⁺e with L at the current features and estimated depths; PBVS on the
+  roll-pitch-yaw error (2.4) through G_c⁻¹. Gains are per tick: 0.125 in simulation, 0.075 in the
+  experiments, as in the paper.
+
+## The cases
+
+The paper gives no initial poses for its simulations; each file in `config/cases/` says in comments how
+its poses were chosen.
+
+| case | desired pose (target frame) | initial pose (target frame) | noise px | bounds | why |
+|---|---|---|---:|---|---|"""
+
+CLAIMS_INTRO = """
+Convergence thresholds: 0.5 px, 1 mm, 0.1° (experiments 0.5 px, 0.5 mm, 0.1°). Cases 7-8 (±2 px noise):
+2 px, 2 cm, 1°, about the steady-state jitter of the true pose of IBVS under that noise (with four points
+±0.25 m at 1.5 m a sideways translation and a tilt nearly cancel in the image).
+
+## The paper's claims
+
+| where | claim | measured | reproduced |
+|---|---|---|---|"""
+
+TABLE_INTRO = """
+## Every case and method
+
+Final error: largest distance of a point to its desired position, camera position and rotation errors.
+Paths: length of the camera centre's path (of the straight line to the desired pose); mean length of a
+point's image path (of its straight segment). Retreat: largest excess of the camera-to-target distance
+over the larger of its start and desired values. Margin: smallest signed distance of a point to the true
+image border (negative: outside). α: the resolved eq. (5.1) value (SOCO).
+"""
+
+
+STATIC_SECTIONS = """## Case 5: searching for an IBVS local minimum
+
+`socovs-compare --search-case5` runs classical IBVS from seeded random camera poses looking at the
+target (distance, tilt, azimuth, aim point and rotation about the optical axis drawn uniformly) and
+counts the runs that end with zero velocity and image error left; it writes `docs/case5_search.md`
+(about 4 minutes). With the fronto-parallel desired pose of Cases 1-4 it found no stall (the failures
+are points lost or a retreat near 180° rotations); with tilted desired views (the camera looking at the
+target from the side) IBVS with the current L, the shipped default, stalls in about one run in five,
+with L^T e = 0 at the stall for the true depths: real local minima, not pose-estimation artefacts.
+Case 5 is the first stall of that sweep, its poses rounded (it still stalls). The desired-L and mean-L
+variants are swept the same way.
+
+## Experimental cases: decisions
+
+- Desired pose: the paper's (x, y, z, φ, θ, ψ) in the object frame with its angle order [φ yaw, θ pitch,
+  ψ roll], i.e. rpy_deg = [ψ, θ, φ] = [179.73, -3.06, -1.36]: the camera about 180 mm above the target,
+  looking down at it (its optical axis along the target's -z).
+- Initial poses "in the desired camera frame": `initial_pose_in_desired`, the last angle about the
+  optical axis (Case 3's text: "rotational motion ... around the optical axis of 60°").
+- Sign of z: with z = +65/+75/+60 mm along the desired optical axis the camera would start 60-75 mm
+  *closer* to the target, two or more dots would start outside the 640x480 image, and the camera would
+  move backwards; the text has it move forward ("forward motion of the camera"). So z is negative: the
+  camera starts farther away, every dot starts inside the image.
+- Experiment 2 (10, 40, 75, 0, 5, 0): with the 5° about the camera y axis the target starts outside the
+  image for either sign of z (the 40 mm offset along y moves it 220 px vertically). The 5° is applied
+  about the camera x axis instead, the nodding rotation that brings the target back into view (the
+  paper says the pitch is limited "due to features visibility"). This is a deviation from the literal
+  reading, recorded in `config/cases/exp2_pitch.yaml`.
+- Δt = 0.2 s (the paper's SOCO rate); the classical laws ran at 30 ms in the paper, but their gain is
+  per tick, so their number of ticks does not depend on Δt (`--set dt=0.03` for their time axis).
+- Dots: 3.5, 4, 4.5 and 5 mm, black on white: about 27-39 px across at 180 mm, 20-28 px at the start.
+
+## Scenario file format
+
+```yaml
+name: case3_rot180
+camera: {width: 512, height: 512, fx: 1000.0, fy: 1000.0, cx: 256.0, cy: 256.0}  # true camera
+#   (+ optional distortion: [k1, k2, p1, p2, k3], plumb_bob)
+controller_camera: {fx: 850.0, fy: 1150.0, cx: 230.0, cy: 276.0}   # optional: the controller's belief
+target_points: [[0.25, -0.25, 0.0], [0.25, 0.25, 0.0], [-0.25, 0.25, 0.0], [-0.25, -0.25, 0.0]]  # m
+desired_pose: {xyz: [0.0, 0.0, -1.5], rpy_deg: [0.0, 0.0, 0.0]}    # camera in the target frame
+initial_pose: {xyz: [0.0, 0.0, -1.5], rpy_deg: [0.0, 0.0, 179.0]}  # or initial_pose_in_desired: {...}
+dt: 0.1                  # s (default 0.1)
+max_steps: 3000          # default 3000
+noise_px: 0.0            # uniform in [-noise_px, +noise_px] on every coordinate (default 0)
+seed: 0
+image_bounds: {min: [10.0, 10.0], max: [500.0, 500.0]}   # optional visibility constraint (3.22)
+velocity_limits: {linear: 0.5, angular: 1.0}              # optional, per axis, m/s and rad/s (3.23)
+convergence: {feature_px: 0.5, position_m: 0.001, rotation_deg: 0.1}   # defaults
+controller: {method: soco, lambda: 0.99, alpha: auto, gain: 0.125}     # method: soco | ibvs | pbvs
+#   also: feature_weight (number or auto), depth_mode (current | desired | mean),
+#   pbvs_rotation (rpy | theta_u), axis_mask (6 booleans [vx, vy, vz, wx, wy, wz])
+target: {dot_diameter: 0.03, polarity: dark_on_light}    # optional hints for the rendered mock camera
+#   (or dot_diameters: one per point, metres; polarity: dark_on_light | light_on_dark)
+```
+
+rpy_deg = [roll, pitch, yaw] with R = Rz(yaw)·Ry(pitch)·Rx(roll); `initial_pose_in_desired` is expressed
+in the desired camera frame. A malformed file (missing or mistyped key, unknown key, λ outside (0, 1),
+fewer than 3 or collinear points, a point behind the camera or outside the image at the initial or
+desired pose) is refused with one line naming the field; `socovs-sim` exits 2 with that line.
+`--set key.sub=value` overrides any field with a YAML value (`--set controller.alpha=10`)."""
+
+
+def random_view(rng, scenario, distance_min: float, distance_max: float, max_tilt_deg: float):
+    """A camera pose looking at (near) the target centre with every point 10 px inside the image."""
+    camera, points = scenario.camera, scenario.target_points
+    while True:
+        distance = rng.uniform(distance_min, distance_max)
+        tilt, azimuth = np.radians(rng.uniform(0.0, max_tilt_deg)), rng.uniform(0.0, 2.0 * np.pi)
+        position = distance * np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth),
+                                        -np.cos(tilt)])
+        aim = np.array([rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), 0.0])
+        z = (aim - position) / np.linalg.norm(aim - position)
+        x = np.cross([0.0, 1.0, 0.0], z)
+        x /= np.linalg.norm(x)
+        roll = rotation_z(np.radians(rng.uniform(-180.0, 180.0)))
+        T = transform(np.column_stack((x, np.cross(z, x), z)) @ roll, position)
+        in_camera = transform_points(invert_transform(T), points)
+        if np.all(in_camera[:, 2] > 0):
+            uv = camera.project(in_camera)
+            if np.all(uv >= 10) and np.all(uv <= np.array([camera.width, camera.height]) - 10):
+                return T
+
+
+def search_case5(cases_dir: Path, samples: int, progress) -> str:
+    """Seeded sweeps for IBVS local minima; returns the Markdown of docs/case5_search.md."""
+    base = load_scenario(cases_dir / 'case1_general.yaml')
+    lines = ['# Case 5: sweep for an IBVS local minimum', '',
+             f'Generated by `socovs-compare --search-case5 --samples {samples}` on {machine()}.',
+             'IBVS (L at the current/desired features or their mean, estimated depths, gain 0.125) from',
+             'random camera poses looking at the',
+             '±0.25 m square; a run *stalls* when after 800 ticks its last twist is below '
+             f'{STALL_SPEED:g} with more than {STALL_ERROR_PX:g} px of image error left.', '']
+    sweeps = (('current L, the desired pose of Cases 1-4 (fronto-parallel)', 2, 80.0, False, 'current'),
+              ('current L, random tilted desired poses', 3, 60.0, True, 'current'),
+              ('desired L, random tilted desired poses', 4, 80.0, True, 'desired'),
+              ('mean L, random tilted desired poses', 5, 80.0, True, 'mean'))
+    for label, seed, max_tilt, random_desired, depth_mode in sweeps:
+        config = base.controller.replace(method='ibvs', depth_mode=depth_mode)
+        rng = np.random.default_rng(seed)
+        counts, stalls = {}, []
+        for k in range(samples):
+            desired = random_view(rng, base, 1.0, 2.0, max_tilt) if random_desired else base.desired_pose
+            initial = random_view(rng, base, 1.0, 3.0, max_tilt)
+            result = simulate(replace(base, desired_pose=desired, initial_pose=initial, max_steps=800,
+                                      controller=config))
+            status = 'stalled' if stalled(result) else result.status
+            counts[status] = counts.get(status, 0) + 1
+            if status == 'stalled':
+                stalls.append((result.metrics, desired, initial))
+            progress(f'  {label}: {k + 1}/{samples} {status}')
+        lines += [f'## {label}', '', f'seed {seed}, {samples} samples, tilt up to {max_tilt:g}°: '
+                  + ', '.join(f'{status} {n}' for status, n in sorted(counts.items())), '']
+        if stalls:
+            lines += ['| image error px | pose error m / ° | desired pose | initial pose |',
+                      '|---:|---|---|---|']
+            lines += [f'| {m["final_feature_error_px"]:.1f} | {m["final_position_error_m"]:.2f} / '
+                      f'{m["final_rotation_error_deg"]:.1f} | {pose_text(desired)} | {pose_text(initial)} |'
+                      for m, desired, initial in stalls[:20]]
+            lines.append('')
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv=None) -> int:
+    parser = OneLineParser(prog='socovs-compare', description='Run every case with SOCO, IBVS and PBVS '
+                           'and write docs/reproduction.md with the figures.')
+    parser.add_argument('--cases', type=Path, default=ROOT / 'config' / 'cases', help='case files directory')
+    parser.add_argument('--out', type=Path, default=ROOT / 'docs' / 'reproduction.md', help='the doc')
+    parser.add_argument('--figures', type=Path, default=ROOT / 'docs' / 'figures', help='PNG directory')
+    parser.add_argument('--no-figures', action='store_true', help='do not write the PNGs')
+    parser.add_argument('--search-case5', action='store_true',
+                        help='instead, sweep for an IBVS local minimum: case5_search.md next to --out')
+    parser.add_argument('--samples', type=int, default=200, help='poses per sweep of --search-case5')
+    args = parser.parse_args(argv)
+
+    def progress(line):
+        print(line, file=sys.stderr)
+
+    try:
+        if args.search_case5:
+            path = args.out.parent / 'case5_search.md'
+            text = search_case5(args.cases, args.samples, progress)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text)
+            print(f'wrote {path}')
+            return 0
+        runs, scenarios = run_cases(args.cases, progress)
+        case1 = scenarios['case1_general']
+        scale = case1.controller_camera.fx
+        alpha_runs = run_alpha_sweep(case1, scale)
+        lambda_runs = run_lambda_sweep(case1)
+        claims = evaluate_claims(runs, alpha_runs, lambda_runs, scale)
+        if not args.no_figures:
+            write_figures(runs, alpha_runs, scale, args.figures)
+        figures = os.path.relpath(args.figures, args.out.parent)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(document(runs, scenarios, alpha_runs, lambda_runs, claims, scale, figures))
+    except (ConfigError, OSError) as exc:
+        print(f'socovs-compare: error: {exc}', file=sys.stderr)
+        return 2
+    print(f'wrote {args.out}: {sum(c.reproduced for c in claims)} of {len(claims)} claims reproduced')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

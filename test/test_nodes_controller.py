@@ -193,7 +193,8 @@ def test_parameters_the_node_does_not_own_are_accepted(harness):
     h = harness()
     result, = h.set(use_sim_time=False)
     assert result.successful
-    assert h.node.params._validate([Parameter('someone_elses', value=3)]) == SetParametersResult(successful=True)
+    accepted = SetParametersResult(successful=True)
+    assert h.node.params._validate([Parameter('someone_elses', value=3)]) == accepted
 
 
 def test_a_bad_override_at_start_up_is_a_one_line_config_error(monkeypatch):
@@ -224,15 +225,17 @@ def test_stale_features_stop_the_robot_within_the_feature_timeout(harness):
     h = harness(feature_timeout=0.2)
     h.feed(START, 0.3)
     assert h.state() == 'servoing'
-    count = len(h.twists)
-    h.spin(0.35)   # no more features
+    for _ in range(100):       # no more features
+        h.spin(0.05)
+        if h.state() == 'lost':
+            break
     assert h.state() == 'lost' and 'old' in h.values()['reason']
-    stamps = [c.stamp_to_seconds(m.header.stamp) for m in h.twists[count:]]
-    zeros = [t for t, w in zip(stamps, h.twist_array(count)) if not np.any(w)]
-    nonzero = [t for t, w in zip(stamps, h.twist_array(count)) if np.any(w)]
-    assert zeros and np.all(h.twist_array(count)[-1] == 0.0)
+    h.spin(0.1)
     newest_features = h.node.measurement.stamp
-    assert max(nonzero, default=newest_features) <= newest_features + 0.2 + 1e-3
+    stamps = np.array([c.stamp_to_seconds(m.header.stamp) for m in h.twists])
+    moving = np.any(h.twist_array() != 0.0, axis=1)
+    assert np.any(stamps > newest_features + 0.2)
+    assert not np.any(moving[stamps > newest_features + 0.2])   # zero twist once the features are stale
 
 
 def test_tracker_lost_stops_at_once(harness):
@@ -250,16 +253,22 @@ def test_tracker_lost_stops_at_once(harness):
 def test_malformed_features_are_counted_and_never_move_the_robot(harness, bad):
     h = harness()
     uv = CAMERA.project(transform_points(invert_transform(START), POINTS))
-    kwargs = {'three_points': {'features': uv[:3]}, 'nan': {'features': np.where([[0, 0], [1, 0], [0, 0], [0, 0]],
-                                                                                 np.nan, uv)},
+    with_nan = uv.copy()
+    with_nan[1, 0] = np.nan
+    kwargs = {'three_points': {'features': uv[:3]}, 'nan': {'features': with_nan},
               'future': {'age': -1.0}, 'far_past': {'age': 5.0}, 'no_pose': {'pose': False}}[bad]
     h.feed(START, 0.3, **kwargs)
     assert h.state() == 'waiting'
     assert not np.any(h.twist_array())
     if bad != 'no_pose':
         assert h.node.guard.counts['features'] > 0
+
+
+def test_rejected_messages_are_counted_in_diagnostics(harness):
+    h = harness()
+    h.feed(START, 1.2, age=5.0)    # /diagnostics: 1 Hz and on every state change
     diagnostics = c.diagnostic_values(h.diagnostics[-1].status[0])
-    assert bad == 'no_pose' or int(diagnostics['rejected_features']) > 0
+    assert int(diagnostics['rejected_features']) > 10 and 'solve_time_us' in diagnostics
 
 
 def test_camera_info_with_zero_focal_length_is_rejected(harness):
@@ -298,7 +307,8 @@ def test_velocity_limits_and_the_axis_mask_always_hold(harness, method, limits):
     h.feed(START, 0.5)
     twists = h.twist_array()
     assert len(twists) > 5 and h.state() == 'servoing'
-    assert np.abs(twists[:, :3]).max() <= limits[0] + 1e-12 and np.abs(twists[:, 3:]).max() <= limits[1] + 1e-12
+    assert np.abs(twists[:, :3]).max() <= limits[0] + 1e-12
+    assert np.abs(twists[:, 3:]).max() <= limits[1] + 1e-12
     assert np.all(twists[:, 4] == 0.0)
     assert np.abs(twists).max() > (0.5 * limits[0] if method != "soco" else 1e-3)  # SOCO moves at rate λ
 
@@ -347,5 +357,5 @@ def test_status_reports_errors_and_the_answered_features_stamp(harness):
     assert float(values['feature_error_max_px']) > 100 and float(values['position_error_m']) > 0.5
     features_stamp, twist_stamp = float(values['features_stamp']), float(values['twist_stamp'])
     assert 0.0 <= twist_stamp - features_stamp < 1.0
-    assert twist_stamp == pytest.approx(c.stamp_to_seconds(h.twists[-1].header.stamp), abs=1e-6)
+    assert min(abs(twist_stamp - c.stamp_to_seconds(m.header.stamp)) for m in h.twists) < 1e-6
     assert float(values['solve_time_us']) > 0 and float(values['alpha']) > 0

@@ -63,7 +63,8 @@ def mock(monkeypatch):
     received = {'image': [], 'info': [], 'pose': []}
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     probe.create_subscription(Image, 'camera/image_raw', received['image'].append, qos_profile_sensor_data)
-    probe.create_subscription(CameraInfo, 'camera/camera_info', received['info'].append, qos_profile_sensor_data)
+    probe.create_subscription(CameraInfo, 'camera/camera_info', received['info'].append,
+                              qos_profile_sensor_data)
     probe.create_subscription(PoseStamped, 'mock_camera_robot/camera_pose', received['pose'].append, reliable)
     twist_pub = probe.create_publisher(TwistStamped, 'servo_node/delta_twist_cmds', reliable)
 

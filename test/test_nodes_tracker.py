@@ -6,7 +6,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
@@ -39,12 +39,10 @@ class TrackerHarness:
         self.image_pub = self.probe.create_publisher(Image, 'camera/image_raw', RELIABLE)
         self.info_pub = self.probe.create_publisher(CameraInfo, 'camera/camera_info', RELIABLE)
         self.features, self.poses, self.statuses = [], [], []
-        subs = [self.probe.create_subscription(PolygonStamped, 'feature_tracker/features', self.features.append,
-                                               RELIABLE),
-                self.probe.create_subscription(PoseStamped, 'feature_tracker/target_pose', self.poses.append,
-                                               RELIABLE),
-                self.probe.create_subscription(DiagnosticStatus, 'feature_tracker/status', self.statuses.append,
-                                               RELIABLE)]
+        sub = self.probe.create_subscription
+        subs = [sub(PolygonStamped, 'feature_tracker/features', self.features.append, RELIABLE),
+                sub(PoseStamped, 'feature_tracker/target_pose', self.poses.append, RELIABLE),
+                sub(DiagnosticStatus, 'feature_tracker/status', self.statuses.append, RELIABLE)]
         for _ in range(500):
             if self.image_pub.get_subscription_count() and self.info_pub.get_subscription_count() and \
                     all(s.get_publisher_count() for s in subs):
@@ -62,7 +60,7 @@ class TrackerHarness:
         return Header(stamp=c.seconds_to_stamp(now - age), frame_id='camera_optical_frame')
 
     def send(self, image_msg=None, info_msg=None, T_target_camera=None, age=0.0):
-        """Publish camera_info and an image (rendered at T_target_camera unless given), wait for the answer."""
+        """Publish camera_info and an image (rendered at T_target_camera unless given); await the answer."""
         header = self.header(age)
         self.info_pub.publish(info_msg or c.camera_to_msg(SCENARIO.controller_camera, header))
         if image_msg is None:

@@ -35,7 +35,8 @@ SPECS = (
     Spec('target_file', '', 'target model file (points, dot diameters, polarity); replaces the scenario\'s',
          read_only=True),
     Spec('initial_pose_hint', Parameter.Type.DOUBLE_ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_target_camera '
-         'roughly at start-up, to order dots of identical sizes (the operator\'s initialisation); unset: none',
+         'roughly at start-up, to order dots of identical sizes (the operator\'s initialisation); '
+         'unset: none',
          read_only=True),
     Spec('max_image_age', 0.5, 'images older than this (s, by header stamp) are dropped', (0.001, 60.0)),
 )
@@ -58,7 +59,8 @@ class FeatureTrackerNode(Node):
         self.features_pub = self.create_publisher(PolygonStamped, '~/features', OUTPUT_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, '~/target_pose', OUTPUT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', OUTPUT_QOS)
-        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info, qos_profile_sensor_data)
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
+                                 qos_profile_sensor_data)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, qos_profile_sensor_data)
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
@@ -89,7 +91,8 @@ class FeatureTrackerNode(Node):
         result = self.tracker.process(image, msg.encoding, pose_hint=None if self.tracking else self.prior)
         lost = [int(i) for i in np.flatnonzero(~np.all(np.isfinite(result.points_px), axis=1))]
         ok = result.pose is not None and not lost and result.status == 'ok'
-        values = {'stamp': f'{stamp:.9f}', 'reason': result.reason, 'tracked': len(self.target.points) - len(lost),
+        values = {'stamp': f'{stamp:.9f}', 'reason': result.reason,
+                  'tracked': len(self.target.points) - len(lost),
                   'lost': ' '.join(map(str, lost)), 'time_ms': float(result.time_ms),
                   'reprojection_error_px': float('nan') if result.pose is None
                   else float(result.pose.reprojection_error_px)}

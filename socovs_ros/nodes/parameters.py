@@ -5,12 +5,11 @@ ConfigError (one line) for a bad combination, `apply(settings)` makes valid sett
 `LiveParameters` validates in the on-set callback (a rejected value keeps the old one and returns
 the ConfigError text as the reason) and applies in the post-set callback.
 """
-from dataclasses import dataclass
 import math
+from dataclasses import dataclass
 from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
-
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -37,7 +36,8 @@ class Spec:
         if self.range is not None and isinstance(self.default, bool):
             raise TypeError(f'{self.name}: a range needs a numeric default')
         if self.range is not None and isinstance(self.default, int):
-            d.integer_range = [IntegerRange(from_value=int(self.range[0]), to_value=int(self.range[1]), step=1)]
+            low, high = (int(v) for v in self.range)
+            d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
         elif self.range is not None:
             d.floating_point_range = [FloatingPointRange(from_value=float(self.range[0]),
                                                          to_value=float(self.range[1]), step=0.0)]

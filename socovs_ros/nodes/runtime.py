@@ -19,17 +19,22 @@ def config_dir() -> Path:
     raise ConfigError(f'config directory not found (looked in {", ".join(str(p) for p in CONFIG_DIRS)})')
 
 
-def resolve_case(name_or_path: str) -> Path:
-    """A scenario file: an existing path, or a case name such as case1_general in config/cases."""
+def resolve_config_file(name_or_path: str, subdir: str, what: str) -> Path:
+    """An existing path, or a name (with or without .yaml) in config/<subdir>."""
     path = Path(name_or_path)
     if path.is_file():
         return path
-    cases = config_dir() / 'cases'
-    candidate = cases / (name_or_path if name_or_path.endswith('.yaml') else name_or_path + '.yaml')
+    folder = config_dir() / subdir
+    candidate = folder / (name_or_path if name_or_path.endswith('.yaml') else name_or_path + '.yaml')
     if candidate.is_file():
         return candidate
-    known = ', '.join(sorted(p.stem for p in cases.glob('*.yaml')))
-    raise ConfigError(f'scenario {name_or_path!r}: no such file or case (cases: {known})')
+    known = ', '.join(sorted(p.stem for p in folder.glob('*.yaml')))
+    raise ConfigError(f'{what} {name_or_path!r}: no such file or name in {folder} ({known})')
+
+
+def resolve_case(name_or_path: str) -> Path:
+    """A scenario file: an existing path, or a case name such as case1_general in config/cases."""
+    return resolve_config_file(name_or_path, 'cases', 'scenario')
 
 
 def run(node_class, args=None) -> int:

@@ -5,7 +5,7 @@ import numpy as np
 
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.scenario import Scenario, load_scenario
-from socovs_ros.nodes.runtime import resolve_case
+from socovs_ros.nodes.runtime import resolve_case, resolve_config_file
 from socovs_ros.vision.target import DotTarget, load_target, target_from_mapping
 
 
@@ -15,10 +15,10 @@ def scenario_parameter(name_or_path: str) -> Optional[Scenario]:
 
 
 def dot_target(scenario: str, target_file: str) -> Tuple[DotTarget, Optional[Scenario]]:
-    """The target of `target_file`, else the scenario's; ConfigError when neither is given."""
+    """The target of `target_file` (a path or a name in config/targets), else the scenario's."""
     loaded = scenario_parameter(scenario)
     if target_file:
-        return load_target(target_file), loaded
+        return load_target(resolve_config_file(target_file, 'targets', 'target_file')), loaded
     if loaded is None:
         raise ConfigError('target: set the scenario parameter (a file or a case name) or target_file')
     return target_from_mapping(loaded.target_points, loaded.target, where=f'{scenario}: target'), loaded

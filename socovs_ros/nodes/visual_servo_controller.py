@@ -71,7 +71,8 @@ SPECS = (
          'unset or []: none'),
     Spec('linear_velocity_limit', 0.0, 'per-axis |v| bound of (3.23), m/s; 0: none', (0.0, 100.0)),
     Spec('angular_velocity_limit', 0.0, 'per-axis |ω| bound of (3.23), rad/s; 0: none', (0.0, 100.0)),
-    Spec('axis_mask', [True] * 6, '[vx, vy, vz, wx, wy, wz]: false holds that camera twist axis at exactly 0'),
+    Spec('axis_mask', [True] * 6, '[vx, vy, vz, wx, wy, wz]: false holds that camera twist axis at '
+         'exactly 0'),
     Spec('feature_timeout', 0.3, 'features older than this (s, by header stamp) stop the robot: lost',
          (0.001, 60.0)),
     Spec('converged_feature_px', 0.5, 'converged when every point is within this distance of s* (px)',
@@ -86,7 +87,8 @@ SPECS = (
     Spec('target_file', '', 'target model file, when no scenario is given', read_only=True),
     Spec('desired_pose', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_target_camera* (replaces the '
          "scenario's desired pose)"),
-    Spec('desired_features', ARRAY, '[u1, v1, u2, v2, ...] px: s* (default: the target seen at desired_pose)'),
+    Spec('desired_features', ARRAY, '[u1, v1, u2, v2, ...] px: s* (default: the target seen at '
+         'desired_pose)'),
     Spec('hand_eye', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_tool_camera; given, twists are published '
          'in tool_frame (core.pose.twist_adjoint)', read_only=True),
     Spec('tool_frame', 'tool0', 'frame_id of the twist when hand_eye is given', read_only=True),
@@ -114,7 +116,10 @@ def build_settings(values: dict, n_points: int) -> Settings:
     """Settings from parameter values; ConfigError names the first bad one."""
     dt = 1.0 / values['rate_hz']
     tau = values['convergence_time_constant']
-    lam, gain = (math.exp(-dt / tau), -math.expm1(-dt / tau)) if tau > 0 else (values['lambda'], values['gain'])
+    if tau > 0:
+        lam, gain = math.exp(-dt / tau), -math.expm1(-dt / tau)
+    else:
+        lam, gain = values['lambda'], values['gain']
     alpha = values['alpha']
     if alpha < 0 and alpha != -1.0:
         raise ConfigError(f'alpha: must be >= 0, or -1 for automatic (eq. 5.1), got {alpha}')
@@ -122,7 +127,8 @@ def build_settings(values: dict, n_points: int) -> Settings:
     if bounds and len(bounds) != 4:
         raise ConfigError(f'image_bounds: expected [u_min, v_min, u_max, v_max] or [], got {bounds}')
     if len(values['axis_mask']) != 6:
-        raise ConfigError(f'axis_mask: expected 6 booleans [vx, vy, vz, wx, wy, wz], got {values["axis_mask"]}')
+        raise ConfigError(f'axis_mask: expected 6 booleans [vx, vy, vz, wx, wy, wz], '
+                          f'got {values["axis_mask"]}')
     config = ControllerConfig().replace(
         method=values['method'], dt=dt, error_reduction_rate=lam, gain=gain,
         alpha=None if alpha < 0 else alpha, feature_weight=values['feature_weight'] or None,
@@ -162,7 +168,8 @@ class VisualServoControllerNode(Node):
         super().__init__(self.NAME, **node_kwargs)
         self.guard = InputGuard(self.get_logger())
         fixed = declare(self, [s for s in SPECS if s.read_only])
-        self.target_points, self.scenario_goal_pose = load_target_points(fixed['scenario'], fixed['target_file'])
+        self.target_points, self.scenario_goal_pose = load_target_points(fixed['scenario'],
+                                                                         fixed['target_file'])
         self.hand_eye = pose_parameter(fixed['hand_eye'], 'hand_eye')
         self.tool_frame = fixed['tool_frame']
         self.enabled = bool(fixed['start_enabled'])
@@ -178,11 +185,13 @@ class VisualServoControllerNode(Node):
         self._pending = {'features': None, 'pose': None}
 
         live = [s for s in SPECS if not s.read_only]
-        self.params = LiveParameters(self, live, lambda v: build_settings(v, len(self.target_points)), self._apply)
+        self.params = LiveParameters(self, live, lambda v: build_settings(v, len(self.target_points)),
+                                     self._apply)
         self.twist_pub = self.create_publisher(TwistStamped, fixed['twist_topic'], COMMAND_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', TRACKER_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', TRACKER_QOS)
-        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info, qos_profile_sensor_data)
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
+                                 qos_profile_sensor_data)
         self.create_subscription(PolygonStamped, 'feature_tracker/features', self._on_features, TRACKER_QOS)
         self.create_subscription(PoseStamped, 'feature_tracker/target_pose', self._on_pose, TRACKER_QOS)
         self.create_subscription(DiagnosticStatus, 'feature_tracker/status', self._on_tracker_status,
@@ -223,7 +232,8 @@ class VisualServoControllerNode(Node):
             self.controller.set_goal(goal)
 
     def _parameter_goal(self) -> Optional[ServoGoal]:
-        pose = self.settings.desired_pose if self.settings.desired_pose is not None else self.scenario_goal_pose
+        pose = self.settings.desired_pose
+        pose = self.scenario_goal_pose if pose is None else pose
         if pose is None:
             return None
         in_camera = transform_points(invert_transform(pose), self.target_points)
@@ -308,7 +318,7 @@ class VisualServoControllerNode(Node):
         self.captured_goal = ServoGoal(m.features_px.copy(), depths, T_target_camera)
         self._refresh_goal()
         self.state = 'waiting' if self.enabled else 'disabled'
-        response.success, response.message = True, 'goal captured from the image stamped {:.3f}'.format(m.stamp)
+        response.success, response.message = True, f'goal captured from the image stamped {m.stamp:.3f}'
         return response
 
     # ---------------------------------------------------------------------------------- tick
@@ -344,7 +354,8 @@ class VisualServoControllerNode(Node):
         errors = self._errors(m)
         s = self.settings
         limit = s.converged_feature_px * (RESUME_FACTOR if self.state == 'converged' else 1.0)
-        if errors[0] <= limit and errors[2] <= s.converged_position_m and errors[3] <= s.converged_rotation_deg:
+        if errors[0] <= limit and errors[2] <= s.converged_position_m and \
+                errors[3] <= s.converged_rotation_deg:
             self._report('converged', '', twist, now, errors, m.stamp)
             return
         depths = transform_points(m.T_camera_target, self.target_points)[:, 2]

@@ -62,7 +62,7 @@ def ros_arg(value) -> str:
         return repr(value)
     if isinstance(value, (list, tuple)):
         return '[' + ', '.join(ros_arg(v) for v in value) + ']'
-    return str(value)
+    return str(value) if value != '' else "''"
 
 
 def executable(name: str) -> str:
@@ -93,7 +93,7 @@ class NodeProcesses:
     def command(self, node: str) -> List[str]:
         args = [executable(node), '--ros-args', '--params-file', str(self.params_file)]
         for name, value in self.parameters.get(node, {}).items():
-            args += ['-p', f'{name}:={ros_arg(value)}']
+            args += ['-p', f'{node}:{name}:={ros_arg(value)}']  # node-specific: wins over the file
         return args
 
     def start(self, node: Optional[str] = None) -> None:
@@ -169,14 +169,20 @@ class LoopRecorder:
         self.features: List[tuple] = []    # (stamp s, (n, 2) px)
         self.twists: List[tuple] = []      # (stamp s, twist (6,))
         self.statuses: List[tuple] = []    # (receive time s, state, values dict)
-        self.node.create_subscription(PoseStamped, 'mock_camera_robot/camera_pose', lambda m: self.poses.append(
-            (c.stamp_to_seconds(m.header.stamp), c.transform_from_pose_msg(m))), reliable)
-        self.node.create_subscription(PolygonStamped, 'feature_tracker/features', lambda m: self.features.append(
-            (c.stamp_to_seconds(m.header.stamp), np.array([[p.x, p.y] for p in m.polygon.points]))), reliable)
-        self.node.create_subscription(TwistStamped, twist_topic, lambda m: self.twists.append(
-            (c.stamp_to_seconds(m.header.stamp), c.twist_from_msg(m))), reliable)
-        self.node.create_subscription(DiagnosticStatus, f'{CONTROLLER}/status', lambda m: self.statuses.append(
-            (time.time(), m.message, c.diagnostic_values(m))), reliable)
+
+        def stamp(m):
+            return c.stamp_to_seconds(m.header.stamp)
+
+        sub = self.node.create_subscription
+        sub(PoseStamped, 'mock_camera_robot/camera_pose',
+            lambda m: self.poses.append((stamp(m), c.transform_from_pose_msg(m))), reliable)
+        sub(PolygonStamped, 'feature_tracker/features',
+            lambda m: self.features.append((stamp(m), np.array([[p.x, p.y] for p in m.polygon.points]))),
+            reliable)
+        sub(TwistStamped, twist_topic, lambda m: self.twists.append((stamp(m), c.twist_from_msg(m))),
+            reliable)
+        sub(DiagnosticStatus, f'{CONTROLLER}/status',
+            lambda m: self.statuses.append((time.time(), m.message, c.diagnostic_values(m))), reliable)
         self.enable_client = self.node.create_client(SetBool, f'{CONTROLLER}/enable')
         self.enabled_at = -np.inf          # wall-clock time of the last successful ~/enable call
 
@@ -245,11 +251,16 @@ def scenario_parameters(scenario) -> dict:
     return values
 
 
-def loop_parameters(scenario_path: Path, scenario, method: str, extra: Optional[dict] = None) -> dict:
-    """-p overrides of every node for one run of the loop."""
+def loop_parameters(scenario_path: Path, scenario, method: str, extra: Optional[dict] = None,
+                    scenario_controller: bool = True) -> dict:
+    """-p overrides of every node for one run of the loop.
+
+    With `scenario_controller` the scenario's bounds, limits, thresholds and law details override the
+    parameters file (False: keep the file's, e.g. config/crs_a255.yaml).
+    """
     from socovs_ros.core.pose import xyz_rpy_deg_from_transform
-    controller = {'scenario': str(scenario_path), 'method': method, **scenario_parameters(scenario),
-                  **(extra or {})}
+    controller = {'scenario': str(scenario_path), 'method': method,
+                  **(scenario_parameters(scenario) if scenario_controller else {}), **(extra or {})}
     xyz, rpy_deg = xyz_rpy_deg_from_transform(scenario.initial_pose)
     hint = [float(v) for v in np.concatenate((xyz, rpy_deg))]
     return {'mock_camera_robot': {'scenario': str(scenario_path)},
@@ -330,8 +341,9 @@ def _start_problem(recorder: LoopRecorder, processes: NodeProcesses) -> str:
     if dead:
         name = next(iter(dead))
         return f'{name} exited with code {dead[name]}: {processes.log_tail(name)}'
-    missing = [what for what, got in (('controller status', recorder.statuses), ('features', recorder.features),
-                                      ('camera poses', recorder.poses)) if not got]
+    received = (('controller status', recorder.statuses), ('features', recorder.features),
+                ('camera poses', recorder.poses))
+    missing = [what for what, got in received if not got]
     return f'no {", ".join(missing)} within the start timeout (logs in {processes.log_dir})'
 
 
@@ -357,7 +369,8 @@ def _cell(value) -> str:
 def _progress(elapsed: float, state, values: dict) -> None:
     print(f'  t {elapsed:5.1f} s  tick {values.get("tick", "?"):>5}  {state:<9}  '
           f'feature error {values.get("feature_error_max_px", "?")} px  '
-          f'position {values.get("position_error_m", "?")} m  rotation {values.get("rotation_error_deg", "?")} deg',
+          f'position {values.get("position_error_m", "?")} m  '
+          f'rotation {values.get("rotation_error_deg", "?")} deg',
           file=sys.stderr, flush=True)
 
 
@@ -368,14 +381,17 @@ def main(argv=None) -> int:
     from socovs_ros.core.servo import METHODS
     from socovs_ros.nodes.runtime import config_dir, resolve_case
 
-    parser = OneLineParser(prog='socovs-demo', description='Servo the mock robot through ROS 2 to convergence.')
-    parser.add_argument('--case', default='case1_general', help='case name in config/cases or a scenario file')
+    parser = OneLineParser(prog='socovs-demo',
+                           description='Servo the mock robot through ROS 2 to convergence.')
+    parser.add_argument('--case', default='case1_general',
+                        help='case name in config/cases or a scenario file')
     parser.add_argument('--method', default='soco', choices=METHODS)
     parser.add_argument('--out', default='out', help='directory for the figures and the summary')
     parser.add_argument('--timeout', type=float, default=90.0, help='seconds of servoing before giving up')
     parser.add_argument('--params-file', help='ros__parameters file (default: config/mock_demo.yaml)')
     parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME:=VALUE',
-                        help='extra controller parameter, e.g. -p convergence_time_constant:=1.0 (repeatable)')
+                        help='extra controller parameter (repeatable), '
+                        'e.g. -p convergence_time_constant:=1.0')
     args = parser.parse_args(argv)
     try:
         path = resolve_case(args.case)
@@ -443,7 +459,8 @@ def _rate_note(params_file: Path, extra: dict) -> str:
     import yaml
     data = yaml.safe_load(params_file.read_text()) or {}
     values = {**data.get(CONTROLLER, {}).get('ros__parameters', {}), **extra}
-    return f'rate_hz {values.get("rate_hz")}, convergence_time_constant {values.get("convergence_time_constant")}'
+    return (f'rate_hz {values.get("rate_hz")}, '
+            f'convergence_time_constant {values.get("convergence_time_constant")}')
 
 
 if __name__ == '__main__':

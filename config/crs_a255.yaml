@@ -1,0 +1,59 @@
+# The real robot: a 5-DOF CRS-A255 with an eye-in-hand Point Grey Firefly MV (640x480), as in section 6
+# of the paper. Start the tracker and the controller with this file, next to your camera driver and your
+# robot's twist interface (directly, or MoveIt Servo: see docs/real_robot.md), e.g.
+#   feature_tracker --ros-args --params-file config/crs_a255.yaml -r camera/image_raw:=/camera/image_raw ...
+#   visual_servo_controller --ros-args --params-file config/crs_a255.yaml
+# then teach the goal by showing (put the camera at the goal, call ~/capture_goal) or set desired_pose,
+# and enable with ~/enable (start_enabled is false: nothing moves before that call).
+#
+# Intrinsics: they come from the camera driver's CameraInfo (camera/camera_info), never from parameters.
+# The paper's calibration (section 6: u0 = 296.54, v0 = 266.04, fk_u = 1395.92, fk_v = 1397.88 px,
+# f = 8.3 mm) is in config/camera_info/firefly_mv.yaml, in the camera_calibration format that camera
+# drivers publish as CameraInfo (camera_info_url); replace it by your own calibration.
+/**:
+  ros__parameters:
+    target_file: crs_a255_dots     # config/targets/crs_a255_dots.yaml: four dots on a 30 mm square
+    twist_topic: servo_node/delta_twist_cmds
+
+feature_tracker:
+  ros__parameters:
+    max_image_age: 0.2
+
+visual_servo_controller:
+  ros__parameters:
+    method: soco
+    # MoveIt Servo halts when commands are more than 0.1 s apart: publish well above 10 Hz.
+    rate_hz: 30.0
+    # λ = 0.975 is the paper's trade-off between speed and accuracy, at its 200 ms tick. At 30 Hz the same
+    # convergence speed is τ = -0.2 / ln(0.975) = 7.9 s, i.e. λ = exp(-Δt/τ) = 0.9958 per 33 ms tick;
+    # convergence_time_constant applies it at any rate_hz (and gain = 1 - λ for IBVS/PBVS). Set it to 0.0
+    # to apply lambda (0.975) and gain per 33 ms tick instead: six times faster, needing higher limits.
+    lambda: 0.975
+    gain: 0.075                    # the paper's IBVS/PBVS gain at 30 ms
+    convergence_time_constant: 7.9
+    alpha: -1.0                    # eq. (5.1) at the first tick
+    # 5-DOF: the arm has waist, shoulder, elbow, wrist pitch and wrist roll, no wrist yaw. With the
+    # camera looking along the tool (roll) axis and its image rows (x axis) parallel to the wrist-pitch
+    # axis, the wrist gives rotations about the camera x axis (pitch, as in experiment 2) and z axis
+    # (roll, as in experiment 3); rotation about the camera y axis (within the arm's vertical plane,
+    # across the pitch axis) is the one the arm cannot make without moving the wrist centre, so ω_y is
+    # held at exactly zero. Mounted a quarter turn differently, mask ω_x instead.
+    axis_mask: [true, true, true, true, false, true]
+    # Conservative limits (per axis): above what τ = 7.9 s needs for the paper's tasks (65-75 mm and
+    # 60 deg: about 0.01 m/s and 0.13 rad/s at the start), far below what the arm can do. SOCO with
+    # limits that cannot reach the error reduction λ reports 'infeasible' and stops (fault).
+    linear_velocity_limit: 0.03
+    angular_velocity_limit: 0.2
+    image_bounds: [10.0, 10.0, 630.0, 470.0]
+    feature_timeout: 0.2
+    converged_feature_px: 0.5
+    converged_position_m: 0.0005
+    converged_rotation_deg: 0.1
+    fallback_to_ibvs: false        # a solver failure stops the arm (fault) rather than switching law
+    start_enabled: false
+    # The goal of the paper's experiments 1 and 2 (object frame, m and deg [roll, pitch, yaw]); replace
+    # it by ~/capture_goal at your own goal.
+    desired_pose: [-0.0142, -0.00848, 0.17982, 179.73, -3.06, -1.36]
+    tool_frame: tool0
+    # hand_eye: [x, y, z, roll, pitch, yaw_deg] of the camera in the tool frame (T_tool_camera) from your
+    # hand-eye calibration; given, the twist is published in tool_frame instead of the camera frame.

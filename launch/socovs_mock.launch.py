@@ -1,0 +1,44 @@
+"""The mock loop under `ros2 launch` (a ROS 2 install with launch_ros; the PyPI wheels have none).
+
+    ros2 launch socovs_ros socovs_mock.launch.py case:=case3_rot180 method:=soco start_enabled:=true
+
+Starts the same three nodes with the same parameters as `socovs-demo` (config/mock_demo.yaml plus the
+case's overrides from socovs_ros.tools.demo.loop_parameters), without the recorder. With
+start_enabled:=false, enable with `ros2 service call /visual_servo_controller/enable std_srvs/srv/SetBool
+"{data: true}"`.
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def nodes(context):
+    from socovs_ros.core.scenario import load_scenario
+    from socovs_ros.nodes.runtime import config_dir, resolve_case
+    from socovs_ros.tools.demo import loop_parameters
+
+    path = resolve_case(LaunchConfiguration('case').perform(context))
+    enabled = LaunchConfiguration('start_enabled').perform(context).lower() in ('true', '1')
+    overrides = loop_parameters(path, load_scenario(path), LaunchConfiguration('method').perform(context),
+                                {'start_enabled': enabled})
+    params_file = str(config_dir() / 'mock_demo.yaml')
+    return [
+        Node(package='socovs_ros', executable='mock_camera_robot', name='mock_camera_robot', output='screen',
+             parameters=[params_file, overrides['mock_camera_robot']]),
+        Node(package='socovs_ros', executable='feature_tracker', name='feature_tracker', output='screen',
+             parameters=[params_file, overrides['feature_tracker']]),
+        Node(package='socovs_ros', executable='visual_servo_controller', name='visual_servo_controller',
+             output='screen', parameters=[params_file, overrides['visual_servo_controller']]),
+    ]
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument('case', default_value='case1_general',
+                              description='case name in config/cases, or a scenario file'),
+        DeclareLaunchArgument('method', default_value='soco', description='soco, ibvs or pbvs'),
+        DeclareLaunchArgument('start_enabled', default_value='true',
+                              description='servo at once (true) or wait for ~/enable (false)'),
+        OpaqueFunction(function=nodes),
+    ])

@@ -283,3 +283,27 @@ def test_unknown_or_bad_tracker_options_are_config_errors():
         DotTracker(CRS, FIREFLY, block_size=10)
     with pytest.raises(ConfigError, match='pose_method'):
         DotTracker(CRS, FIREFLY, pose_method='dlt')
+
+
+def test_miscalibrated_intrinsics_keep_the_dots_and_their_order():
+    """Case 7's belief (fk 850/1150, principal point (230, 276)): no pose fits well, the dots stay right."""
+    true_camera = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
+    belief = true_camera.with_intrinsics(fx=850.0, fy=1150.0, cx=230.0, cy=276.0)
+    target = load_target(CONFIG / 'targets' / 'sim_square.yaml')
+    tracker = DotTracker(target, belief)
+    for k, angle in enumerate(range(0, 40, 4)):
+        T = transform_from_xyz_rpy_deg([0.0, 0.0, 1.8], [5, -8, angle])
+        rendered = render_target(true_camera, target, T, RenderOptions(noise_sigma=3.0, seed=k))
+        result = tracker.process(rendered.image)
+        assert result.status == 'ok', result.reason
+        assert result.pose.reprojection_error_px > 2.0          # the belief is visibly wrong ...
+        assert rms(result.image_points_px, rendered.centres_px) <= 0.2     # ... the measurements are not
+
+
+def test_dots_close_to_the_image_border_are_measured():
+    rendered = render_target(FIREFLY, CRS, transform_from_xyz_rpy_deg([0.0285, 0.0, 0.2], [0, 0, 10]), NOISY)
+    dark_columns = np.flatnonzero(rendered.image.min(axis=0) < 150)
+    assert rendered.visible.all() and dark_columns.max() > FIREFLY.width - 8    # within 8 px of the border
+    result = DotTracker(CRS, FIREFLY).process(rendered.image)
+    assert result.status == 'ok'
+    assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.2

@@ -119,7 +119,7 @@ def pixel_coverage(distance: np.ndarray, nx: np.ndarray, ny: np.ndarray) -> np.n
     (nx, ny) is the edge's unit normal. The pixel's extent along the normal is the sum of two uniform
     variables of widths |nx| and |ny|, so the area is the CDF of their trapezoidal density at -distance.
     """
-    a = np.maximum(np.abs(nx), np.abs(ny))
+    a = np.maximum(np.maximum(np.abs(nx), np.abs(ny)), 0.5)    # >= 1/√2 for a unit normal
     b = np.maximum(np.minimum(np.abs(nx), np.abs(ny)), 1e-9)
     h, k, t = (a + b) / 2, (a - b) / 2, -distance
     ramp_up = (t + h) ** 2 / (2 * a * b)

@@ -12,7 +12,8 @@ import numpy as np
 import yaml
 
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.vision.pose_estimation import is_planar
+from socovs_ros.core.pose import invert_transform, transform_points
+from socovs_ros.vision.pose_estimation import is_planar, plane_frame
 from socovs_ros.vision.projected_circle import plane_basis
 
 POLARITIES = ('dark_on_light', 'light_on_dark')
@@ -65,6 +66,11 @@ class DotTarget:
         else:
             normal = np.array([0.0, 0.0, 1.0])
         return np.tile(normal, (len(self.points), 1))
+
+    @cached_property
+    def plane_coordinates(self) -> np.ndarray:
+        """(n, 2) coordinates of the points in their plane (planar targets: see plane_frame)."""
+        return transform_points(invert_transform(plane_frame(self.points)), self.points)[:, :2]
 
     @cached_property
     def dot_axes(self) -> tuple:

@@ -2,13 +2,14 @@
 
 One frame (`DotTracker.process`):
 1. check the image (type, size, encoding, exposure) -> 'bad_image' with a reason;
-2. find the dots: in search windows around the predicted positions when tracking, else (and when a
-   window misses a dot that should be in the image) in the whole frame with an adaptive threshold;
-   blobs are kept by area, circularity (area over that of the ellipse of equal second moments: 1 for
-   any ellipse), convexity and axis ratio; blobs clipped by the image border are rejected;
-3. measure each dot's centroid on the background-subtracted patch: coverage c = (I - bg)/(fg - bg),
-   with bg and fg planes fitted to the ring around the blob and to its interior, so lighting
-   gradients do not bias it; undistort it (cv2.undistortPoints with P = K);
+2. find the dots: when tracking, each one in a search window around its predicted position
+   (constant velocity in the image); else, and when a window misses a dot that should be in the
+   image, in the whole frame: adaptive threshold (local mean, for uneven lighting), external
+   contours kept by area, circularity (area over that of the ellipse of equal second moments: 1 for
+   any ellipse), convexity and axis ratio; blobs touching the image border (clipped) are rejected;
+3. measure each dot's centroid on the background-subtracted patch: coverage c = (I - bg)/(fg - bg)
+   over a disc around the dot, bg a plane fitted to the ring outside it and fg one fitted to the
+   dot's interior, so lighting gradients do not bias it; undistort it (cv2.undistortPoints, P = K);
 4. order the dots like the target model: by the prediction (previous frame or pose hint) when there
    is one, else by size (dots of distinct diameters), checked against the pose's predicted sizes;
 5. estimate the pose (`pose_estimation.estimate_pose`) and remove the perspective bias of each
@@ -25,9 +26,8 @@ import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.pose import invert_transform, transform_points
-from socovs_ros.vision.pose_estimation import (POSE_METHODS, PoseEstimate, estimate_pose, plane_frame,
-                                               refine_pose)
+from socovs_ros.core.pose import transform_points
+from socovs_ros.vision.pose_estimation import POSE_METHODS, PoseEstimate, estimate_pose, refine_pose
 from socovs_ros.vision.projected_circle import circle_conics, conic_areas, conic_centres
 from socovs_ros.vision.target import DotTarget
 
@@ -57,7 +57,9 @@ class TrackerOptions:
     edge_px: int = 3                        # the centroid disc reaches this far beyond the dot (edge, blur)
     ring_px: int = 3                        # width of the background ring around that disc
     search_margin_px: float = 1.5           # tracking: how far a dot may be off its predicted position
-    max_reprojection_error_px: float = 4.0  # above it the order or a detection is taken to be wrong
+    max_reprojection_error: float = 0.15    # RMS, over the dots' RMS distance from their centroid (image):
+    #                                         above it the order or a detection is wrong (a 30 % anisotropic
+    #                                         focal error on a square gives about 0.08)
     correct_perspective_bias: bool = True
     bias_iterations: int = 1
     max_saturated_fraction: float = 0.5
@@ -112,13 +114,14 @@ class DotTracker:
         edge = 2 * self.options.edge_px + 1
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (edge, edge))
         self._mask_cache = {}
-        self._coordinates = np.arange(4096, dtype=np.float32)
+        self._coordinates = np.arange(max(camera.width, camera.height), dtype=np.float32)
         self.reset()
 
     def set_camera(self, camera: PinholeCamera):
         """New intrinsics (e.g. from a CameraInfo); the track survives unless the image size changes."""
         if (camera.width, camera.height) != (self.camera.width, self.camera.height):
             self.reset()
+            self._coordinates = np.arange(max(camera.width, camera.height), dtype=np.float32)
         self.camera = camera
 
     def reset(self):
@@ -137,6 +140,7 @@ class DotTracker:
         if gray is None:
             return self._result('bad_image', reason, start)
         n = len(self.target.points)
+        start_pose = None
         if pose_hint is not None:
             blobs, reason = self._order_by_prior(self._detect(gray)[0],
                                                  self.project(np.asarray(pose_hint, dtype=float)))
@@ -157,24 +161,25 @@ class DotTracker:
             if not self.target.distinct_sizes:
                 return self._result('ambiguous', 'the dots have identical sizes: their order needs a '
                                     'previous frame or a pose hint', start)
-            blobs, reason = self._order_by_size(candidates)
+            blobs, start_pose, reason = self._order_by_size(candidates)
         if blobs is None:
             self.reset()
             return self._result('ambiguous', reason, start)
-        return self._finish(blobs, start)
+        return self._finish(blobs, start, start_pose)
 
-    def _finish(self, blobs: list, start: float) -> TrackResult:
+    def _finish(self, blobs: list, start: float, start_pose: Optional[np.ndarray]) -> TrackResult:
+        """Pose (from start_pose, else the last one, else from scratch), checks and the new track state."""
         n = len(self.target.points)
         found = np.array([b is not None for b in blobs])
         image_px = np.full((n, 2), np.nan)
         if found.any():
             image_px[found] = [b.centroid for b in blobs if b is not None]
-        points, pose = self._measure_pose(image_px, found)
-        if pose is not None and pose.reprojection_error_px > self.options.max_reprojection_error_px:
+        points, pose = self._measure_pose(image_px, found, self._pose if start_pose is None else start_pose)
+        if pose is not None and not self._reprojects_well(pose, points[found]):
             self.reset()
             return self._result('ambiguous', f'reprojection error {pose.reprojection_error_px:.2f} px above '
-                                f'{self.options.max_reprojection_error_px:g} px: the dot order or a '
-                                'detection is wrong', start)
+                                f'{self._error_limit(points[found]):.2f} px: the dot order or a detection is '
+                                'wrong', start)
         if found.sum() < min(3, n) or (found.all() and pose is None):
             self.reset()
             reason = 'pose estimation failed' if found.all() else f'{n - found.sum()} of {n} dots lost'
@@ -295,7 +300,8 @@ class DotTracker:
             r_inner = max(int(b - margin - 1.5), 1)
             R = r_weight + o.ring_px
             cx, cy = int(round(centre[0])), int(round(centre[1]))
-            if cx - r_weight < 0 or cy - r_weight < 0 or cx + r_weight >= width or cy + r_weight >= height:
+            reach = a + margin + 1.0
+            if min(centre) < reach or centre[0] + reach > width - 1 or centre[1] + reach > height - 1:
                 return None       # the dot may be clipped by the image border
             x0, y0, x1, y1 = max(cx - R, 0), max(cy - R, 0), min(cx + R + 1, width), min(cy + R + 1, height)
             masks = self._masks(r_weight, r_inner, R)
@@ -385,40 +391,66 @@ class DotTracker:
         return blobs, ''
 
     def _order_by_size(self, candidates: list):
-        """(blobs in target order, '') from their sizes, checked against the sizes the pose predicts;
-        (None, reason) when no order or several fit."""
+        """(blobs in target order, their pose T_camera_target, '') from their sizes, checked against
+        the sizes the pose predicts; (None, None, reason) when no order or several fit."""
         n = len(self.target.points)
         diameters = self.target.dot_diameters
         by_area = sorted(range(n), key=lambda k: candidates[k].area)
         first = [None] * n
         for model_index, blob_index in zip(np.argsort(diameters), by_area):
             first[model_index] = candidates[blob_index]
-        if self._fits(first):
-            return first, ''
+        pose = self._pose_of_order(first)
+        if pose is not None:
+            return first, pose, ''
         if n > MAX_POINTS_FOR_ORDER_SEARCH:
-            return None, 'the dot sizes do not fit the target in size order'
-        fitting = [order for order in permutations(candidates) if self._fits(list(order))]
+            return None, None, 'the dot sizes do not fit the target in size order'
+        fitting = [(list(order), pose) for order in permutations(candidates)
+                   for pose in [self._pose_of_order(list(order))] if pose is not None]
         if len(fitting) == 1:
-            return list(fitting[0]), ''
+            return fitting[0][0], fitting[0][1], ''
         if not fitting:
-            return None, 'no order of the dots fits the target (sizes and geometry)'
-        return None, f'{len(fitting)} orders of the dots fit the target'
+            return None, None, 'no order of the dots fits the target (sizes and geometry)'
+        return None, None, f'{len(fitting)} orders of the dots fit the target'
 
-    def _fits(self, blobs: list) -> bool:
-        """Small reprojection error, and measured areas within half a size step of the predicted ones."""
+    def _pose_of_order(self, blobs: list) -> Optional[np.ndarray]:
+        """The pose T_camera_target of blobs in this order if it reprojects them well and predicts their
+        relative areas within half a size step; else None."""
         centroids = np.array([b.centroid for b in blobs])
         points, jacobian_det = self._undistort(centroids, with_area_scale=True)
         pose = estimate_pose(points, self.target.points, self.camera, method=self.options.pose_method,
                              planar=self.target.planar)
-        if pose is None or pose.reprojection_error_px > self.options.max_reprojection_error_px:
-            return False
-        conics = circle_conics(self.camera.matrix, pose.T_camera_target, self.target.points,
-                               self.target.dot_axes, self.target.dot_diameters / 2)
-        if not np.all(np.isfinite(conics)):
-            return False
-        measured = np.array([b.area for b in blobs]) * jacobian_det
-        mismatch = np.abs(np.log(measured / conic_areas(conics)))
-        return bool(np.all(mismatch < self._size_tolerance()))
+        if pose is None or not self._reprojects_well(pose, points):
+            return None
+        predicted = self._predicted_areas(points, pose.T_camera_target)
+        if predicted is None:
+            return None
+        # relative sizes only: a common scale (blur, threshold, focal length errors) cancels
+        mismatch = np.log(np.array([b.area for b in blobs]) * jacobian_det / predicted)
+        mismatch -= np.median(mismatch)
+        return pose.T_camera_target if np.all(np.abs(mismatch) < self._size_tolerance()) else None
+
+    def _predicted_areas(self, points: np.ndarray, T_camera_target: np.ndarray) -> Optional[np.ndarray]:
+        """Image areas (px², undistorted) of the dots for points in target order. Planar target: from
+        the plane-to-image homography of the points (area scale det H / w³), which needs no intrinsics,
+        so a miscalibrated camera still orders the dots; otherwise from the pose (image conics)."""
+        areas = np.pi * (self.target.dot_diameters / 2) ** 2
+        if self.target.planar:
+            H, _ = cv2.findHomography(self.target.plane_coordinates, points, 0)
+            if H is None:
+                return None
+            w = H[2, :2] @ self.target.plane_coordinates.T + H[2, 2]
+            return areas * np.abs(np.linalg.det(H)) / np.abs(w) ** 3
+        conics = circle_conics(self.camera.matrix, T_camera_target, self.target.points, self.target.dot_axes,
+                               self.target.dot_diameters / 2)
+        return conic_areas(conics) if np.all(np.isfinite(conics)) else None
+
+    def _error_limit(self, points: np.ndarray) -> float:
+        """Largest acceptable RMS reprojection error (px) for these image points."""
+        spread = np.sqrt(np.mean(np.sum((points - points.mean(axis=0)) ** 2, axis=1)))
+        return self.options.max_reprojection_error * spread
+
+    def _reprojects_well(self, pose: PoseEstimate, points: np.ndarray) -> bool:
+        return pose.reprojection_error_px <= self._error_limit(points)
 
     def _size_tolerance(self) -> float:
         d = np.sort(self.target.dot_diameters)
@@ -446,7 +478,7 @@ class DotTracker:
 
     def _affine_prediction(self, predicted: np.ndarray, found: np.ndarray) -> np.ndarray:
         """Image positions of all dots from an affine map of the target plane fitted to the found ones."""
-        plane = transform_points(invert_transform(plane_frame(self.target.points)), self.target.points)[:, :2]
+        plane = self.target.plane_coordinates
         A = np.column_stack((plane, np.ones(len(plane))))
         undistorted, _ = self._undistort(predicted[found])
         coefficients = np.linalg.lstsq(A[found], undistorted, rcond=None)[0]
@@ -488,11 +520,12 @@ class DotTracker:
         return conic_centres(conics) - self.camera.project(transform_points(T_camera_target, model),
                                                            distort=False)
 
-    def _measure_pose(self, image_px: np.ndarray, found: np.ndarray):
+    def _measure_pose(self, image_px: np.ndarray, found: np.ndarray, start_pose: Optional[np.ndarray]):
         """Undistorted points (perspective bias removed) and the pose from the found dots.
 
-        Tracking: the bias at the last pose, then Levenberg-Marquardt from it. Otherwise (or if that
-        does not fit): `estimate_pose`, then `bias_iterations` rounds of bias removal and refinement.
+        With a start pose (the last frame's, or the one that ordered the dots): the bias at that pose,
+        then Levenberg-Marquardt from it. Otherwise (or if that does not fit): `estimate_pose`, then
+        `bias_iterations` rounds of bias removal and refinement.
         """
         n = len(self.target.points)
         points = np.full((n, 2), np.nan)
@@ -500,10 +533,10 @@ class DotTracker:
             return points, None
         measured, _ = self._undistort(image_px[found])
         model = self.target.points[found]
-        if self._pose is not None:
-            points[found] = measured - self._bias(self._pose, found)
-            pose = refine_pose(points[found], model, self.camera, self._pose)
-            if pose is not None and pose.reprojection_error_px <= self.options.max_reprojection_error_px:
+        if start_pose is not None:
+            points[found] = measured - self._bias(start_pose, found)
+            pose = refine_pose(points[found], model, self.camera, start_pose)
+            if pose is not None and self._reprojects_well(pose, points[found]):
                 return points, pose
         points[found] = measured
         pose = estimate_pose(measured, model, self.camera, self._pose, self.options.pose_method,

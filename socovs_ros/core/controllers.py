@@ -1,0 +1,222 @@
+"""The visual-servo controller interface, its shared checks, and `make_controller`.
+
+Every controller turns one `ServoMeasurement` into one `ControlOutput`: a twist [v, ω] in the camera
+optical frame (m/s, rad/s) that respects the configured velocity box and axis mask exactly, or a zero
+twist with a status from `servo.CONTROL_STATUSES` and a one-line reason. `compute()` never raises for
+bad data and never returns NaN.
+
+The reference frame of the poses is whatever frame the goal's and the measurement's `camera_pose` are
+expressed in (the simulator uses the target frame, the camera looking along its z axis).
+"""
+import time
+from typing import Optional
+
+import numpy as np
+
+from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.errors import ConfigError, SingularOrientationError
+from socovs_ros.core.servo import ControllerConfig, ControlOutput, ServoGoal, ServoMeasurement
+
+#: A pose whose rotation block is further than this from orthonormal (max |RᵀR - I|) is rejected.
+ROTATION_TOLERANCE = 1e-6
+
+
+class BadInput(ValueError):
+    """A measurement or goal the controller cannot use; the message is the one-line reason."""
+
+
+class VisualServoController:
+    """Base class of SocoController, IbvsController and PbvsController.
+
+    `camera` is the intrinsics the controller believes (it may differ from the true camera).
+    Subclasses implement `_twist(features, depths, pose) -> (twist6, iterations)`: the measurement as
+    checked float arrays (features (n, 2) px, depths (n,) m, pose 4x4; None for what the controller does
+    not read, see `uses_pose` / `uses_features`). They may raise `BadInput`, `SingularOrientationError`
+    or `ControlFailure`.
+    """
+
+    #: Which parts of a measurement this controller reads (and therefore checks).
+    uses_features = True
+    uses_pose = True
+
+    def __init__(self, config: ControllerConfig, camera: PinholeCamera):
+        if not isinstance(camera, PinholeCamera):
+            raise ConfigError(f'camera: expected a PinholeCamera, got {type(camera).__name__}')
+        self.camera = camera
+        self.config = config.validate()
+        self._apply_config()
+        self.goal: Optional[ServoGoal] = None
+        self._goal_problem = 'no goal set'
+        self.reset()
+
+    # ----------------------------------------------------------------------------------------- API
+    @property
+    def alpha(self) -> Optional[float]:
+        """The α in use: config.alpha, else the eq. (5.1) value resolved at the first tick (SOCO only)."""
+        return self.config.alpha
+
+    def set_goal(self, goal: ServoGoal) -> None:
+        """Set s*, the goal depths and P*; also resets the per-run state (auto-α, warm starts).
+
+        A malformed goal does not raise: every `compute()` then returns 'bad_input' naming the problem.
+        """
+        self.goal = goal
+        try:
+            self._goal_features, self._goal_depths, self._goal_pose = self._check_goal(goal)
+            self._goal_problem = ''
+        except BadInput as exc:
+            self._goal_problem = f'goal: {exc}'
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget per-run state (auto-α, warm starts); the goal and config stay."""
+
+    def update_config(self, config: ControllerConfig) -> None:
+        """Live tuning: the new config takes effect at the next `compute()` (the method cannot change)."""
+        config = config.validate()
+        if config.method != self.config.method:
+            raise ConfigError(f'method: a {self.config.method} controller cannot become {config.method}; '
+                              'build a new one with make_controller')
+        self.config = config
+        self._apply_config()
+
+    def compute(self, m: ServoMeasurement) -> ControlOutput:
+        """One control tick; solve_time_us is the wall time of the whole call (build + solve)."""
+        start = time.perf_counter()
+        try:
+            if self._goal_problem:
+                raise BadInput(self._goal_problem)
+            twist, iterations = self._twist(*self._check_measurement(m))
+            if not np.isfinite(twist).all():
+                raise ControlFailure('solver_failed', 'the controller produced a non-finite twist')
+            out = ControlOutput(self._limit(twist), 'ok', '', 0.0, int(iterations))
+        except BadInput as exc:
+            out = ControlOutput.stop('bad_input', str(exc))
+        except SingularOrientationError as exc:
+            out = ControlOutput.stop('singular', str(exc))
+        except ControlFailure as exc:
+            out = ControlOutput.stop(exc.status, exc.reason)
+        except Exception as exc:  # a control loop must get an answer: report, never raise
+            out = ControlOutput.stop('solver_failed', f'internal error: {type(exc).__name__}: {exc}')
+        out.solve_time_us = (time.perf_counter() - start) * 1e6
+        return out
+
+    # ------------------------------------------------------------------------------- for subclasses
+    def _twist(self, features, depths, pose):
+        raise NotImplementedError
+
+    def _apply_config(self) -> None:
+        """Derive per-config constants (called at construction and by update_config)."""
+        config = self.config
+        self._free = np.flatnonzero(np.asarray(config.axis_mask, dtype=bool))
+        self._v_lower, self._v_upper = config.velocity_box()
+
+    def _limit(self, twist: np.ndarray) -> np.ndarray:
+        """The twist inside the velocity box, masked axes exactly 0 (see `limit_twist`)."""
+        return limit_twist(twist, self._v_lower, self._v_upper)
+
+    def _check_goal(self, goal):
+        """(features, depths, pose) of a goal as float arrays, None where not read."""
+        if not isinstance(goal, ServoGoal):
+            raise BadInput(f'expected a ServoGoal, got {type(goal).__name__}')
+        features = depths = pose = None
+        if self.uses_features:
+            features = _features(goal.features_px, None, 'features_px')
+            depths = _depths(goal.depths_m, features.shape[0], 'depths_m')
+        if self.uses_pose:
+            pose = _pose(goal.camera_pose, 'camera_pose')
+        return features, depths, pose
+
+    def _check_measurement(self, m):
+        """(features, depths, pose) of a measurement as float arrays, None where not read."""
+        if not isinstance(m, ServoMeasurement):
+            raise BadInput(f'expected a ServoMeasurement, got {type(m).__name__}')
+        features = depths = pose = None
+        if self.uses_features:
+            n = self._goal_features.shape[0]
+            features = _features(m.features_px, n, 'features_px')
+            if self.config.depth_mode != 'desired':
+                depths = _depths(m.depths_m, n, 'depths_m')
+        if self.uses_pose:
+            pose = _pose(m.camera_pose, 'camera_pose')
+        return features, depths, pose
+
+
+class ControlFailure(Exception):
+    """The tick failed for a reason other than bad input: carries the status and a one-line reason."""
+
+    def __init__(self, status: str, reason: str):
+        super().__init__(reason)
+        self.status, self.reason = status, reason
+
+
+def limit_twist(twist, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Scale a twist uniformly into the box [lower, upper] (direction kept), then clip exactly.
+
+    Masked axes have lower = upper = 0 and come out exactly 0.0. The uniform scaling keeps the
+    direction the baselines ask for; for SOCO, whose twist is already inside the box up to solver
+    tolerance, it only removes that tolerance.
+    """
+    twist = np.asarray(twist, dtype=float).reshape(6)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    scale = 1.0
+    for value, lo, hi in zip(twist.tolist(), lower.tolist(), upper.tolist()):
+        if value > hi > 0.0:
+            scale = min(scale, hi / value)
+        elif value < lo < 0.0:
+            scale = min(scale, lo / value)
+    out = np.minimum(np.maximum(twist * scale, lower), upper)
+    return out + 0.0  # no negative zeros
+
+
+def make_controller(config: ControllerConfig, camera: PinholeCamera) -> VisualServoController:
+    """The controller named by config.method ('soco', 'ibvs' or 'pbvs')."""
+    from socovs_ros.core.baselines import IbvsController, PbvsController
+    from socovs_ros.core.soco import SocoController
+    config = config.validate()
+    classes = {'soco': SocoController, 'ibvs': IbvsController, 'pbvs': PbvsController}
+    return classes[config.method](config, camera)
+
+
+# ------------------------------------------------------------------------------------------ checks
+def _features(value, n: Optional[int], name: str) -> np.ndarray:
+    a = _float_array(value, name)
+    if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 1:
+        raise BadInput(f'{name}: expected shape (n, 2), got {a.shape}')
+    if n is not None and a.shape[0] != n:
+        raise BadInput(f'{name}: {a.shape[0]} points but the goal has {n}')
+    if not np.isfinite(a).all():
+        raise BadInput(f'{name}: contains NaN or inf')
+    return a
+
+
+def _depths(value, n: int, name: str) -> np.ndarray:
+    a = _float_array(value, name)
+    if a.shape != (n,):
+        raise BadInput(f'{name}: expected shape ({n},), got {a.shape}')
+    if not (a > 0.0).all() or not np.isfinite(a).all():
+        raise BadInput(f'{name}: every depth must be finite and positive')
+    return a
+
+
+def _pose(value, name: str) -> np.ndarray:
+    T = _float_array(value, name)
+    if T.shape != (4, 4):
+        raise BadInput(f'{name}: expected a 4x4 transform, got shape {T.shape}')
+    if not np.isfinite(T).all():
+        raise BadInput(f'{name}: contains NaN or inf')
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = T.tolist()
+    # columns orthonormal and det = +1: a proper rotation
+    gram = (a * a + d * d + g * g - 1.0, b * b + e * e + h * h - 1.0, c * c + f * f + i * i - 1.0,
+            a * b + d * e + g * h, a * c + d * f + g * i, b * c + e * f + h * i,
+            a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) - 1.0)
+    if max(abs(x) for x in gram) > ROTATION_TOLERANCE:
+        raise BadInput(f'{name}: the rotation block is not a rotation matrix')
+    return T
+
+
+def _float_array(value, name: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise BadInput(f'{name}: not numeric') from None

@@ -106,3 +106,10 @@ def test_interaction_matrix_predicts_feature_motion():
     mean = servo_interaction_matrix(cam, cam.project(points), points[:, 2], cam.project(points),
                                     points[:, 2], 'mean')
     np.testing.assert_allclose(mean, L)
+
+
+def test_closed_form_inverse_transition_matrix():
+    for _ in range(20):
+        phi, theta = RNG.uniform(-np.pi, np.pi), RNG.uniform(-1.5, 1.5)
+        product = pose.inverse_transition_matrix(phi, theta) @ pose.transition_matrix(phi, theta)
+        np.testing.assert_allclose(product, np.eye(3), atol=1e-9)

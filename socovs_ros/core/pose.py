@@ -4,6 +4,8 @@
 homogeneous matrices `T_a_b` mapping coordinates in frame b to frame a. Twists are [v, ω] in the
 moving (camera) frame, m/s and rad/s.
 """
+import math
+
 import numpy as np
 
 from socovs_ros.core.errors import SingularOrientationError
@@ -35,18 +37,23 @@ def rotation_z(a: float) -> np.ndarray:
 
 def rotation_from_ypr(phi: float, theta: float, psi: float) -> np.ndarray:
     """R = Rz(φ)·Ry(θ)·Rx(ψ) (eq. 2.6)."""
-    return rotation_z(phi) @ rotation_y(theta) @ rotation_x(psi)
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array([[cf * ct, cf * st * sp - sf * cp, cf * st * cp + sf * sp],
+                     [sf * ct, sf * st * sp + cf * cp, sf * st * cp - cf * sp],
+                     [-st, ct * sp, ct * cp]])
 
 
 def ypr_from_rotation(R: np.ndarray) -> np.ndarray:
     """[φ, θ, ψ] with R = Rz(φ)·Ry(θ)·Rx(ψ); θ in [-π/2, π/2]."""
-    R = np.asarray(R, dtype=float)
-    theta = np.arcsin(np.clip(-R[2, 0], -1.0, 1.0))
-    if abs(np.cos(theta)) > 1e-9:
-        phi = np.arctan2(R[1, 0], R[0, 0])
-        psi = np.arctan2(R[2, 1], R[2, 2])
+    r = np.asarray(R, dtype=float).tolist()
+    theta = math.asin(min(1.0, max(-1.0, -r[2][0])))
+    if abs(math.cos(theta)) > 1e-9:
+        phi = math.atan2(r[1][0], r[0][0])
+        psi = math.atan2(r[2][1], r[2][2])
     else:  # gimbal lock: put all of the rotation about z into φ
-        phi = np.arctan2(-R[0, 1], R[1, 1])
+        phi = math.atan2(-r[0][1], r[1][1])
         psi = 0.0
     return np.array([phi, theta, psi])
 
@@ -107,18 +114,26 @@ def transition_matrix(phi: float, theta: float) -> np.ndarray:
     return np.array([[0.0, -sf, cf * ct], [0.0, cf, sf * ct], [1.0, 0.0, -st]])
 
 
+def inverse_transition_matrix(phi: float, theta: float) -> np.ndarray:
+    """T⁻¹(φ, θ) in closed form: maps the reference-frame angular velocity to [φ̇, θ̇, ψ̇]."""
+    sf, cf, ct = math.sin(phi), math.cos(phi), math.cos(theta)
+    tt = math.sin(theta) / ct
+    return np.array([[cf * tt, sf * tt, 1.0], [-sf, cf, 0.0], [cf / ct, sf / ct, 0.0]])
+
+
 def pose_jacobian(P) -> np.ndarray:
     """G_c (eq. 2.9): Ṗ = G_c v_c for a twist v_c = [v, ω] in the camera frame."""
     P = np.asarray(P, dtype=float).reshape(6)
-    phi, theta, psi = P[3:]
-    if abs(np.cos(theta)) < MIN_ABS_COS_PITCH:
+    phi, theta, psi = float(P[3]), float(P[4]), float(P[5])
+    if abs(math.cos(theta)) < MIN_ABS_COS_PITCH:
         raise SingularOrientationError(
-            f'pitch θ = {np.degrees(theta):.2f}° makes T (eq. 2.7) singular (|cos θ| < {MIN_ABS_COS_PITCH}); '
-            'express the poses in another reference frame (e.g. the desired camera frame)')
+            f'pitch θ = {math.degrees(theta):.2f}° makes T (eq. 2.7) singular '
+            f'(|cos θ| < {MIN_ABS_COS_PITCH}); express the poses in another reference frame '
+            '(e.g. the desired camera frame)')
     R = rotation_from_ypr(phi, theta, psi)
     G = np.zeros((6, 6))
     G[:3, :3] = R
-    G[3:, 3:] = np.linalg.solve(transition_matrix(phi, theta), R)
+    G[3:, 3:] = inverse_transition_matrix(phi, theta) @ R
     return G
 
 

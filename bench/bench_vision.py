@@ -12,16 +12,18 @@ At 640x480 and at 1280x1024 (the same camera scaled by 2). Also the renderer's c
 frame). Targets: tracking median <= 1.5x the baseline's, full detection median <= 3 ms at 640x480.
 
 Accuracy: RMS error of the centres against the renderer's ground truth (the projected dot centres),
-raw centroids (ellipse centres) and with the perspective bias removed, by tilt and distance.
+raw centroids (ellipse centres) and with the perspective bias removed, by tilt and distance; and the
+pose error at 0.2-1.5 m.
 """
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
-from socovs_ros.core.pose import transform_from_xyz_rpy_deg
+from socovs_ros.core.pose import invert_transform, theta_u, transform_from_xyz_rpy_deg
 from socovs_ros.vision.renderer import RenderOptions, render_target
 from socovs_ros.vision.target import DotTarget, load_target
 from socovs_ros.vision.tracker import DotTracker
@@ -103,13 +105,39 @@ def bias_table() -> list:
     return rows
 
 
+def pose_table() -> list:
+    """Rows (distance, centroid RMS px, worst position error %, worst rotation error °, frames): the
+    paper's target scaled with the distance (it fills the view as at 0.2 m), tilts up to 45°, noise σ 3
+    and a 30 % lighting gradient."""
+    base = load_target(CONFIG / 'targets' / 'crs_a255_dots.yaml')
+    rng = np.random.default_rng(0)
+    rows = []
+    for distance in (0.2, 0.5, 1.0, 1.5):
+        target = DotTarget(base.points * distance / 0.2, base.dot_diameters * distance / 0.2)
+        squared, position, rotation = [], [], []
+        while len(position) < 8:
+            tilt, azimuth = rng.uniform(0, 45), rng.uniform(0, 2 * np.pi)
+            rpy = [tilt * np.cos(azimuth), tilt * np.sin(azimuth), rng.uniform(-180, 180)]
+            T = transform_from_xyz_rpy_deg([*rng.uniform(-0.02, 0.02, 2) * distance, distance], rpy)
+            frame = render_target(FIREFLY, target, T, replace(OPTIONS, seed=len(position)))
+            result = DotTracker(target, FIREFLY).process(frame.image)
+            if not frame.visible.all() or result.status != 'ok':
+                continue
+            squared.append(np.sum((result.points_px - frame.centres_undistorted_px) ** 2, axis=1))
+            delta = invert_transform(T) @ result.pose.T_camera_target
+            position.append(100 * np.linalg.norm(delta[:3, 3]) / np.linalg.norm(T[:3, 3]))
+            rotation.append(np.degrees(np.linalg.norm(theta_u(delta[:3, :3]))))
+        rows.append((distance, float(np.sqrt(np.mean(squared))), max(position), max(rotation), len(position)))
+    return rows
+
+
 def run():
     target = load_target(CONFIG / 'targets' / 'crs_a255_dots.yaml')
     large = PinholeCamera(1280, 1024, 2 * FIREFLY.fx, 2 * FIREFLY.fy, 2 * FIREFLY.cx, 2 * FIREFLY.cy + 32)
     results = {'640x480': speed(FIREFLY, target, FRAMES), '1280x1024': speed(large, target, FRAMES // 3)}
     lines = ['## Vision front end', '',
-             f'{FRAMES} rendered frames of the paper\'s target at 0.2-0.22 m (tilt up to 30°, noise σ 3, 30 % '
-             'lighting gradient), mono8, timed per call (ms):', '',
+             f'{FRAMES} rendered frames of the paper\'s target at 0.2-0.22 m (tilt up to 30°, noise σ 3, '
+             '30 % lighting gradient), mono8, timed per call (ms; the 1280x1024 row on a third as many):', '',
              '| image | baseline findContours+moments | full detection + pose | tracking (windows) + pose | '
              'tracking / baseline | render (mock camera) | failures |',
              '|---|---|---|---|---|---|---|']
@@ -132,6 +160,12 @@ def run():
               '| distance m | tilt ° | raw centroid | bias removed | views |', '|---|---|---|---|---|']
     for distance, tilt, raw, corrected, views in bias_table():
         lines.append(f'| {distance:.2f} | {tilt} | {raw:.4f} | {corrected:.4f} | {views} |')
+    lines += ['', 'Pose from the tracked points (the paper\'s target scaled with the distance, tilt up to '
+              '45°, noise σ 3, 30 % gradient):', '',
+              '| distance m | centre RMS px | worst position error % of distance | worst rotation error ° | '
+              'frames |', '|---|---|---|---|---|']
+    for distance, centre, position, rotation, frames in pose_table():
+        lines.append(f'| {distance:.1f} | {centre:.4f} | {position:.4f} | {rotation:.4f} | {frames} |')
     return '\n'.join(lines) + '\n', ok
 
 

@@ -49,8 +49,8 @@ def plane_frame(points: np.ndarray) -> np.ndarray:
 def _evaluate(T: np.ndarray, model: np.ndarray, image: np.ndarray, camera: PinholeCamera):
     """Depths (n,) of the model points and their RMS reprojection error (px) for a pose."""
     p = model @ T[:3, :3].T + T[:3, 3]
-    uv = p[:, :2] / p[:, 2:3] * (camera.fx, camera.fy) + (camera.cx, camera.cy)
-    return p[:, 2], float(np.sqrt(np.mean(np.sum((uv - image) ** 2, axis=1))))
+    residual = p[:, :2] / p[:, 2:3] * (camera.fx, camera.fy) + (camera.cx, camera.cy) - image
+    return p[:, 2], float(np.sqrt((residual * residual).sum() / len(image)))
 
 
 def _pose_from_homography(model: np.ndarray, image: np.ndarray, camera: PinholeCamera):

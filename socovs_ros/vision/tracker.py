@@ -446,8 +446,8 @@ class DotTracker:
 
     def _error_limit(self, points: np.ndarray) -> float:
         """Largest acceptable RMS reprojection error (px) for these image points."""
-        spread = np.sqrt(np.mean(np.sum((points - points.mean(axis=0)) ** 2, axis=1)))
-        return self.options.max_reprojection_error * spread
+        centred = points - points.sum(axis=0) / len(points)
+        return self.options.max_reprojection_error * float(np.sqrt((centred * centred).sum() / len(points)))
 
     def _reprojects_well(self, pose: PoseEstimate, points: np.ndarray) -> bool:
         return pose.reprojection_error_px <= self._error_limit(points)

@@ -1,0 +1,204 @@
+"""End-to-end latency, frame drops and memory of the ROS 2 loop (`python -m bench.run_all bench.bench_ros`).
+
+The loop of socovs-demo (three processes on a private domain, experiment 3 of the paper: the Firefly
+MV's 640x480 images of the 4-dot target) servos with SOCO and never stops: the convergence thresholds are
+set unreachably small and the mock renders image noise (σ 2 grey levels), so every tick solves.
+
+- Latency: from an image's header stamp (the mock stamps it just before publishing) to the stamp of the
+  twist that answers it. The controller reports, on ~/status with every twist, the stamp of the features
+  it used (`features_stamp`) and the twist's own stamp (`twist_stamp`); each image counts once, at its
+  first twist. With `tick_on_features` (event-driven, the default here) each features message is
+  answered at once; with the timer (`rate_hz`) the wait for the next tick adds up to one period.
+- Raw cost, in the same run: the same DotTracker.process + controller.compute calls on the same kind
+  of frames without ROS. "ROS adds" = end-to-end p50 - raw p50.
+- Drops at 30 Hz: images published by the mock (its ~/camera_pose, one per image) that the tracker did
+  not process (no feature_tracker/status with that stamp) or whose features no twist answered.
+- Memory: VmRSS of every node process (from /proc) every 5 s; "flat" = the median of the last third of
+  the samples within 5 MB (or 5 %) of the median of the first third after a 10 s warm-up.
+
+Full mode runs the 30 Hz loop for 10 minutes; SOCOVS_BENCH_QUICK=1 runs 20 s per configuration.
+Targets: ROS adds <= 2 ms at p50; p50 <= 5 ms and p99 <= 15 ms end to end; no frame dropped at 30 Hz;
+memory flat.
+"""
+import os
+import time
+
+import numpy as np
+
+from socovs_ros.core.controllers import make_controller
+from socovs_ros.core.pose import invert_transform, se3_exp, theta_u, transform, transform_points
+from socovs_ros.core.scenario import load_scenario
+from socovs_ros.core.servo import ServoGoal, ServoMeasurement
+from socovs_ros.nodes.runtime import config_dir, resolve_case
+from socovs_ros.nodes.targets import dot_target
+from socovs_ros.tools.demo import LoopRecorder, NodeProcesses, loop_parameters
+from socovs_ros.vision.renderer import RenderOptions, render_target
+from socovs_ros.vision.tracker import DotTracker
+
+CASE = 'exp3_rot60'
+NOISE_SIGMA = 2.0
+QUICK = os.environ.get('SOCOVS_BENCH_QUICK', '') not in ('', '0')
+LONG_RUN_S = 20.0 if QUICK else 600.0
+SHORT_RUN_S = 20.0 if QUICK else 60.0
+WARM_UP_S = 3.0
+MEMORY_PERIOD_S = 5.0
+TARGETS = {'ros_added_p50_ms': 2.0, 'p50_ms': 5.0, 'p99_ms': 15.0}
+
+
+def rss_mb(pid: int) -> float:
+    with open(f'/proc/{pid}/status') as status:
+        for line in status:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    return float('nan')
+
+
+def rotation_from_axis_angle(tu: np.ndarray) -> np.ndarray:
+    return se3_exp(np.concatenate((np.zeros(3), tu)))[:3, :3]
+
+
+def raw_cost_ms(frames: int = 300) -> np.ndarray:
+    """Tracker + SOCO controller per frame without ROS, on noisy 640x480 frames along the servo path."""
+    path = resolve_case(CASE)
+    scenario = load_scenario(path)
+    target, _ = dot_target(str(path), '')
+    tracker = DotTracker(target, scenario.controller_camera)
+    points = scenario.target_points
+    desired = scenario.desired_pose
+    in_camera = transform_points(invert_transform(desired), points)
+    controller = make_controller(scenario.controller.replace(dt=1 / 30), scenario.controller_camera)
+    controller.set_goal(ServoGoal(scenario.controller_camera.project(in_camera, distort=False), in_camera[:, 2],
+                                  desired))
+    costs = []
+    relative = invert_transform(scenario.initial_pose) @ desired
+    tu = theta_u(relative[:3, :3])
+    for k in range(frames):
+        s = k / (frames - 1)     # along the screw from the initial to the desired pose, like the loop
+        T = scenario.initial_pose @ transform(rotation_from_axis_angle(s * tu), s * relative[:3, 3])
+        image = render_target(scenario.camera, target, invert_transform(T),
+                              RenderOptions(noise_sigma=NOISE_SIGMA, seed=k)).image
+        start = time.perf_counter()
+        result = tracker.process(image, 'mono8')
+        if result.pose is None:
+            raise RuntimeError(f'raw cost: the tracker lost the target at frame {k}: {result.reason}')
+        pose = result.pose.T_camera_target
+        depths = transform_points(pose, points)[:, 2]
+        out = controller.compute(ServoMeasurement(result.points_px, depths, invert_transform(pose)))
+        costs.append((time.perf_counter() - start) * 1e3)
+    return np.array(costs)
+
+
+def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
+    """Run the loop at `fps` (camera and controller) for `seconds`; latency, drops and memory."""
+    path = resolve_case(CASE)
+    scenario = load_scenario(path)
+    extra = {'rate_hz': float(fps), 'tick_on_features': tick_on_features, 'converged_feature_px': 1e-6,
+             'converged_position_m': 1e-9, 'converged_rotation_deg': 1e-9, 'feature_timeout': 0.5}
+    parameters = loop_parameters(path, scenario, 'soco', extra)
+    parameters['mock_camera_robot'].update({'fps': float(fps), 'noise_sigma': NOISE_SIGMA})
+    processes = NodeProcesses(config_dir() / 'mock_demo.yaml', parameters)
+    recorder = LoopRecorder(processes.domain_id)
+    tracked = []
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    recorder.node.create_subscription(
+        DiagnosticStatus, 'feature_tracker/status',
+        lambda m: tracked.append(float(next(kv.value for kv in m.values if kv.key == 'stamp'))),
+        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    memory = {name: [] for name in processes.nodes}
+    try:
+        processes.start()
+        if not recorder.spin_until(lambda: recorder.state() is not None and bool(recorder.features), 30.0):
+            raise RuntimeError(f'the loop did not start (logs in {processes.log_dir})')
+        recorder.enable(True)
+        recorder.spin(WARM_UP_S)
+        start = time.time()
+        poses_before, statuses_before = len(recorder.poses), len(recorder.statuses)
+        next_sample = time.monotonic()
+        while time.time() - start < seconds:
+            if time.monotonic() >= next_sample:
+                next_sample += MEMORY_PERIOD_S
+                for name, process in processes.processes.items():
+                    memory[name].append((time.time() - start, rss_mb(process.pid)))
+            recorder.spin(0.1)
+            if processes.dead():
+                raise RuntimeError(f'a node died: {processes.dead()} (logs in {processes.log_dir})')
+        end = time.time()
+        recorder.spin(0.5)
+    finally:
+        processes.stop()
+        recorder.close()
+    statuses = [v for _, state, v in recorder.statuses[statuses_before:] if state == 'servoing']
+    answered = {}
+    for v in statuses:
+        features_stamp, twist_stamp = float(v['features_stamp']), float(v['twist_stamp'])
+        if np.isfinite(features_stamp) and features_stamp not in answered:
+            answered[features_stamp] = twist_stamp - features_stamp
+    images = [t for t, _ in recorder.poses[poses_before:] if start <= t <= end - 0.5]
+    latency = np.array([answered[t] for t in answered if start <= t <= end - 0.5]) * 1e3
+    tracked_set = set(np.round(tracked, 6))
+    answered_set = set(np.round(list(answered), 6))
+    return {'fps': fps, 'mode': 'features' if tick_on_features else 'timer', 'images': len(images),
+            'not_tracked': sum(round(t, 6) not in tracked_set for t in images),
+            'not_answered': sum(round(t, 6) not in answered_set for t in images),
+            'latency_ms': latency, 'memory': memory, 'states': _states(recorder.statuses[statuses_before:])}
+
+
+def _states(statuses) -> dict:
+    counts = {}
+    for _, state, _ in statuses:
+        counts[state] = counts.get(state, 0) + 1
+    return counts
+
+
+def memory_growth(samples, warm_up_s: float = 10.0):
+    """(first-third median, last-third median) of the RSS samples after the warm-up (MB)."""
+    values = np.array([mb for t, mb in samples if t >= warm_up_s] or [mb for _, mb in samples])
+    third = max(1, len(values) // 3)
+    return float(np.median(values[:third])), float(np.median(values[-third:]))
+
+
+def run():
+    raw = raw_cost_ms()
+    runs = [ros_run(30.0, LONG_RUN_S), ros_run(100.0, SHORT_RUN_S), ros_run(30.0, SHORT_RUN_S / 2, False)]
+    raw_p50 = float(np.percentile(raw, 50))
+    lines = [f'## ROS 2 loop: end-to-end latency, drops, memory ({"quick" if QUICK else "full"} mode)', '',
+             f'Case {CASE} (640x480, 4 dots, image noise σ {NOISE_SIGMA:g}), SOCO servoing every tick. '
+             f'Long run {LONG_RUN_S:g} s at 30 Hz, short runs {SHORT_RUN_S:g} s'
+             f'{" (SOCOVS_BENCH_QUICK=1)" if QUICK else ""}.', '',
+             f'Raw tracker + controller without ROS: p50 {raw_p50:.2f} ms, p99 {np.percentile(raw, 99):.2f} ms '
+             f'({len(raw)} frames).', '',
+             '| camera/control rate | tick | images | latency p50 (ms) | p99 (ms) | max (ms) | ROS adds at p50 (ms) '
+             '| not tracked | not answered |', '|---|---|---|---|---|---|---|---|---|']
+    ok = True
+    for r in runs:
+        lat = r['latency_ms']
+        if lat.size == 0:
+            lines.append(f'| {r["fps"]:g} Hz | {r["mode"]} | {r["images"]} | no answered image: {r["states"]} |')
+            ok = False
+            continue
+        p50, p99 = np.percentile(lat, 50), np.percentile(lat, 99)
+        lines.append(f'| {r["fps"]:g} Hz | {r["mode"]} | {r["images"]} | {p50:.2f} | {p99:.2f} | {lat.max():.2f} '
+                     f'| {p50 - raw_p50:.2f} | {r["not_tracked"]} | {r["not_answered"]} |')
+        if r['mode'] == 'features':
+            ok &= p50 <= TARGETS['p50_ms'] and p99 <= TARGETS['p99_ms'] and \
+                p50 - raw_p50 <= TARGETS['ros_added_p50_ms']
+        if r['fps'] == 30.0 and r['mode'] == 'features':
+            ok &= r['not_tracked'] == 0 and r['not_answered'] == 0
+    long_run = runs[0]
+    lines += ['', f'Memory (VmRSS, MB) over the {LONG_RUN_S:g} s run at 30 Hz, first third vs last third of the '
+              'samples after 10 s:', '', '| node | first | last | growth |', '|---|---|---|---|']
+    for name, samples in long_run['memory'].items():
+        first, last = memory_growth(samples)
+        flat = last - first <= max(5.0, 0.05 * first)
+        ok &= flat
+        lines.append(f'| {name} | {first:.1f} | {last:.1f} | {last - first:+.1f}{"" if flat else " (not flat)"} |')
+    lines += ['', f'Targets: ROS adds <= {TARGETS["ros_added_p50_ms"]:g} ms at p50, p50 <= {TARGETS["p50_ms"]:g} ms, '
+              f'p99 <= {TARGETS["p99_ms"]:g} ms (event-driven ticks), no frame dropped at 30 Hz, memory flat: '
+              f'{"met" if ok else "NOT met"}. The timer row shows the extra wait for the next tick.', '']
+    return '\n'.join(lines), ok
+
+
+if __name__ == '__main__':
+    report, _ = run()
+    print(report)

@@ -104,12 +104,12 @@ def _inputs(points_px, target_points):
 
 def estimate_pose(points_px: np.ndarray, target_points: np.ndarray, camera: PinholeCamera,
                   previous: Optional[np.ndarray] = None, method: str = 'auto',
-                  planar: Optional[bool] = None) -> Optional[PoseEstimate]:
+                  planar: Optional[bool] = None, refine: bool = True) -> Optional[PoseEstimate]:
     """Pose of the target from undistorted pixel points in target order; None if it cannot be estimated.
 
     `previous` (T_camera_target of the last frame) resolves IPPE's two-fold ambiguity when both
     solutions reproject about equally well, and starts the 'iterative' method. `planar`: whether
-    the target points are coplanar (None: find out).
+    the target points are coplanar (None: find out). refine=False skips the final refinement.
     """
     if method not in POSE_METHODS:
         raise ConfigError(f'pose method: expected one of {", ".join(POSE_METHODS)}, got {method!r}')
@@ -136,7 +136,7 @@ def estimate_pose(points_px: np.ndarray, target_points: np.ndarray, camera: Pinh
         second = candidates[1][1]
         change = [np.linalg.norm(theta_u(previous[:3, :3].T @ T[:3, :3])) for T in (best, second)]
         best = best if change[0] <= change[1] else second
-    if method != 'homography':
+    if refine and method != 'homography':
         best = _refine(best, model, image, camera)
     return PoseEstimate(best, *_evaluate(best, model, image, camera))
 

@@ -418,7 +418,7 @@ class DotTracker:
         centroids = np.array([b.centroid for b in blobs])
         points, jacobian_det = self._undistort(centroids, with_area_scale=True)
         pose = estimate_pose(points, self.target.points, self.camera, method=self.options.pose_method,
-                             planar=self.target.planar)
+                             planar=self.target.planar, refine=False)     # refined once the order is known
         if pose is None or not self._reprojects_well(pose, points):
             return None
         predicted = self._predicted_areas(points, pose.T_camera_target)

@@ -283,6 +283,12 @@ def test_unknown_or_bad_tracker_options_are_config_errors():
         DotTracker(CRS, FIREFLY, block_size=10)
     with pytest.raises(ConfigError, match='pose_method'):
         DotTracker(CRS, FIREFLY, pose_method='dlt')
+    with pytest.raises(ConfigError, match='edge_px: expected an integer'):
+        DotTracker(CRS, FIREFLY, edge_px=2.5)
+    with pytest.raises(ConfigError, match='min_contrast: expected a number'):
+        DotTracker(CRS, FIREFLY, min_contrast='high')
+    with pytest.raises(ConfigError, match='search_margin_px'):
+        DotTracker(CRS, FIREFLY, search_margin_px=-1.0)
 
 
 def test_miscalibrated_intrinsics_keep_the_dots_and_their_order():

@@ -68,12 +68,20 @@ class TrackerOptions:
         if self.pose_method not in POSE_METHODS:
             raise ConfigError(f'pose_method: expected one of {", ".join(POSE_METHODS)}, '
                               f'got {self.pose_method!r}')
-        if self.block_size is not None and (self.block_size < 3 or self.block_size % 2 == 0):
-            raise ConfigError(f'block_size: expected an odd integer >= 3, got {self.block_size!r}')
+        size = self.block_size
+        if size is not None and (not _is_integer(size) or size < 3 or size % 2 == 0):
+            raise ConfigError(f'block_size: expected an odd integer >= 3, got {size!r}')
+        if not isinstance(self.correct_perspective_bias, bool):
+            raise ConfigError(f'correct_perspective_bias: expected true or false, got '
+                              f'{self.correct_perspective_bias!r}')
         for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name not in ('pose_method', 'block_size', 'correct_perspective_bias') and not value >= 0:
-                raise ConfigError(f'{f.name}: must be >= 0, got {value!r}')
+            if f.name in ('pose_method', 'block_size', 'correct_perspective_bias'):
+                continue
+            value, integer = getattr(self, f.name), f.type is int
+            number = _is_integer(value) if integer else _is_integer(value) or isinstance(value, float)
+            if not number or not value >= 0:
+                raise ConfigError(f'{f.name}: expected {"an integer" if integer else "a number"} >= 0, '
+                                  f'got {value!r}')
         return self
 
 
@@ -567,6 +575,10 @@ def _plane(patch: np.ndarray, mask: np.ndarray, geometric: Optional[dict] = None
     b = (si * c01 + sui * (n * svv - sv * sv) + svi * (su * sv - n * suv)) / det
     c = (si * c02 + sui * (sv * su - n * suv) + svi * (n * suu - su * su)) / det
     return a, b, c
+
+
+def _is_integer(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 def _gates(predicted: np.ndarray) -> np.ndarray:

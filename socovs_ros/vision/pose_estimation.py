@@ -3,7 +3,7 @@
 Methods: 'auto' (IPPE if the target is planar, else SQPnP), 'ippe', 'homography' (decomposition of
 the plane-to-image homography, as the paper's PBVS does), 'sqpnp', 'iterative' (Levenberg-Marquardt
 from the previous pose, or from SQPnP without one). Every method but 'homography' ends with a
-Levenberg-Marquardt refinement of the chosen solution's reprojection error.
+Gauss-Newton refinement of the chosen solution's reprojection error.
 """
 from dataclasses import dataclass
 from typing import Optional
@@ -19,6 +19,13 @@ POSE_METHODS = ('auto', 'ippe', 'homography', 'sqpnp', 'iterative')
 #: IPPE's two solutions count as equally good (then continuity decides) when the second one's RMS
 #: reprojection error is below 2 × the first one's + this many pixels.
 IPPE_AMBIGUITY_PX = 0.1
+#: Pose refinement (Gauss-Newton) stops when a step moves no image point by more than this (pixels) ...
+REFINE_STEP_PX = 0.01
+#: ... or after this many steps.
+MAX_REFINE_STEPS = 10
+#: ε_ijk laid out so that (X @ _LEVI_CIVITA).reshape(n, 3, 3) is -[X]x, the derivative of ω × X by ω.
+_LEVI_CIVITA = np.array([[[0, 0, 0], [0, 0, 1], [0, -1, 0]], [[0, 0, -1], [0, 0, 0], [1, 0, 0]],
+                         [[0, 1, 0], [-1, 0, 0], [0, 0, 0]]], dtype=float).transpose(2, 0, 1).reshape(3, 9)
 
 
 @dataclass
@@ -89,10 +96,37 @@ def _candidates(model, image, camera, method, previous):
 
 
 def _refine(T: np.ndarray, model, image, camera) -> np.ndarray:
-    rvec, tvec = cv2.Rodrigues(T[:3, :3])[0], T[:3, 3].reshape(3, 1).copy()
-    rvec, tvec = cv2.solvePnPRefineLM(model.reshape(-1, 1, 3), image.reshape(-1, 1, 2), camera.matrix,
-                                      None, rvec, tvec)
-    return transform(cv2.Rodrigues(rvec)[0], tvec.reshape(3))
+    """Gauss-Newton on the reprojection error from T: rotation increment ω (R <- exp(ω) R) and t.
+
+    Stops after the first step that moves the image points by less than REFINE_STEP_PX RMS (the
+    next one would move them by about its square over their spread), after MAX_REFINE_STEPS, or before
+    a step from a pose with a point behind the camera or with a singular Jacobian.
+    """
+    R, t = T[:3, :3], T[:3, 3]
+    n = len(model)
+    focal = np.array([[camera.fx], [camera.fy]])
+    observed = (image - (camera.cx, camera.cy)).T / focal          # (2, n) normalised
+    d_xy = np.zeros((n, 2, 3))
+    for _ in range(MAX_REFINE_STEPS):
+        X = model @ R.T                       # the rotated model: p = X + t in the camera frame
+        p = X + t
+        if p[:, 2].min() <= 0:
+            break
+        xy = p[:, :2] / p[:, 2:]
+        # d(xy)/dp = [I, -xy] / z and dp/d(ω, t) = [-[X]x, I]: one 2x6 block per point
+        d_xy[:, 0, 0] = d_xy[:, 1, 1] = 1.0 / p[:, 2]
+        d_xy[:, :, 2] = -xy * d_xy[:, :1, 0]
+        J = np.concatenate((d_xy @ (X @ _LEVI_CIVITA).reshape(n, 3, 3), d_xy), axis=2) * focal
+        J = J.transpose(1, 0, 2).reshape(2 * n, 6)          # rows: u of every point, then v
+        gradient = J.T @ ((xy.T - observed) * focal).ravel()
+        solved, step = cv2.solve(J.T @ J, -gradient[:, None], flags=cv2.DECOMP_CHOLESKY)
+        if not solved:
+            break
+        step = step[:, 0]
+        R, t = cv2.Rodrigues(step[:3])[0] @ R, t + step[3:]
+        if -(step @ gradient) < n * REFINE_STEP_PX ** 2:        # |J step|² = -step·gradient
+            break
+    return transform(R, t)
 
 
 def _inputs(points_px, target_points):
@@ -143,7 +177,7 @@ def estimate_pose(points_px: np.ndarray, target_points: np.ndarray, camera: Pinh
 
 def refine_pose(points_px: np.ndarray, target_points: np.ndarray, camera: PinholeCamera,
                 T_camera_target: np.ndarray) -> Optional[PoseEstimate]:
-    """Levenberg-Marquardt refinement of a pose for new image points; None if they are unusable."""
+    """Gauss-Newton refinement (`_refine`) of a pose for new image points; None if they are unusable."""
     image, model, usable = _inputs(points_px, target_points)
     if not usable:
         return None

@@ -4,7 +4,9 @@ A circle of radius r, centre c and unit normal n (camera frame) is the image of 
 diag(1, 1, -1) under the plane-to-image homography H = K [r e1, r e2, c], with (e1, e2) a basis of
 its plane. Its image conic is C = H^-T diag(1, 1, -1) H^-1, negative inside the ellipse. The
 ellipse's centre is not the projection of the circle's centre: that difference is the perspective
-bias of a centroid measurement, which the tracker subtracts.
+bias of a centroid measurement, which the tracker subtracts. The centre is the pole of the line at
+infinity, C^-1 (0, 0, 1) = H diag(1, 1, -1) H^T (0, 0, 1) = -K (c_z c - r² (e_z - n_z n)): closed
+form, `perspective_bias`.
 """
 import numpy as np
 
@@ -53,6 +55,21 @@ def circle_conics(K: np.ndarray, T_camera_target: np.ndarray, centres, axes, rad
         H_inv = np.linalg.inv(H[in_front])
         conics[in_front] = np.transpose(H_inv, (0, 2, 1)) @ _UNIT_CIRCLE @ H_inv
     return conics
+
+
+def perspective_bias(K: np.ndarray, T_camera_target: np.ndarray, centres, normals, radii) -> np.ndarray:
+    """Centre of each circle's image ellipse minus the image of its centre (n, 2), undistorted pixels;
+    circles given in the target frame by centres (n, 3), unit normals (n, 3) and radii (n,). NaN for
+    a circle not entirely in front of the camera."""
+    R = T_camera_target[:3, :3]
+    r2 = np.square(np.asarray(radii, dtype=float)).reshape(-1, 1)
+    c = centres @ R.T + T_camera_target[:3, 3]
+    normal = normals @ R.T
+    d = c[:, 2:] * c + (r2 * normal[:, 2:]) * normal       # the ellipse centre's ray ...
+    d[:, 2] -= r2[:, 0]                                      # ... c_z c - r² (e_z - n_z n)
+    bias = (d[:, :2] / d[:, 2:] - c[:, :2] / c[:, 2:]) @ K[:2, :2].T
+    bias[(c[:, 2] <= 0) | (d[:, 2] <= 0)] = np.nan          # the circle crosses the plane z = 0
+    return bias
 
 
 def conic_centres(conics: np.ndarray) -> np.ndarray:

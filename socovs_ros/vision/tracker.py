@@ -16,6 +16,7 @@ One frame (`DotTracker.process`):
    centroid (the centre of a circle's image ellipse is not the image of the circle's centre).
 A dot that is not found is reported lost (NaN), never replaced by a guess.
 """
+import math
 import time
 from dataclasses import dataclass, fields, replace
 from itertools import permutations
@@ -28,7 +29,7 @@ from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform_points
 from socovs_ros.vision.pose_estimation import POSE_METHODS, PoseEstimate, estimate_pose, refine_pose
-from socovs_ros.vision.projected_circle import circle_conics, conic_areas, conic_centres
+from socovs_ros.vision.projected_circle import circle_conics, conic_areas, perspective_bias
 from socovs_ros.vision.target import DotTarget
 
 TRACK_STATUSES = ('ok', 'lost', 'ambiguous', 'bad_image')
@@ -121,15 +122,13 @@ class DotTracker:
         self.camera = camera
         edge = 2 * self.options.edge_px + 1
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (edge, edge))
-        self._mask_cache = {}
-        self._coordinates = np.arange(max(camera.width, camera.height), dtype=np.float32)
+        self._stencils = {}
         self.reset()
 
     def set_camera(self, camera: PinholeCamera):
         """New intrinsics (e.g. from a CameraInfo); the track survives unless the image size changes."""
         if (camera.width, camera.height) != (self.camera.width, self.camera.height):
             self.reset()
-            self._coordinates = np.arange(max(camera.width, camera.height), dtype=np.float32)
         self.camera = camera
 
     def reset(self):
@@ -155,8 +154,8 @@ class DotTracker:
         elif self._last_px is not None:
             predicted = self._predict()
             blobs, reason = self._track_dots(gray, predicted), ''
-            inside = self._inside(predicted)
-            if any(b is None and inside[i] for i, b in enumerate(blobs)):
+            missed = [b is None for b in blobs]
+            if any(missed) and (np.array(missed) & self._inside(predicted)).any():
                 blobs, reason = self._order_by_prior(self._detect(gray)[0], predicted)
         else:
             candidates, clutter = self._detect(gray)
@@ -179,29 +178,32 @@ class DotTracker:
         """Pose (from start_pose, else the last one, else from scratch), checks and the new track state."""
         n = len(self.target.points)
         found = np.array([b is not None for b in blobs])
-        image_px = np.full((n, 2), np.nan)
-        if found.any():
-            image_px[found] = [b.centroid for b in blobs if b is not None]
-        points, pose = self._measure_pose(image_px, found, self._pose if start_pose is None else start_pose)
-        if pose is not None and not self._reprojects_well(pose, points[found]):
+        image_px = np.array([b.centroid if b is not None else (np.nan, np.nan) for b in blobs])
+        points, pose, limit = self._measure_pose(image_px, found,
+                                                 self._pose if start_pose is None else start_pose)
+        if pose is not None and pose.reprojection_error_px > limit:
             self.reset()
             return self._result('ambiguous', f'reprojection error {pose.reprojection_error_px:.2f} px above '
-                                f'{self._error_limit(points[found]):.2f} px: the dot order or a detection is '
-                                'wrong', start)
-        if found.sum() < min(3, n) or (found.all() and pose is None):
+                                f'{limit:.2f} px: the dot order or a detection is wrong', start)
+        found_count = int(found.sum())
+        if found_count < min(3, n) or (found_count == n and pose is None):
             self.reset()
-            reason = 'pose estimation failed' if found.all() else f'{n - found.sum()} of {n} dots lost'
+            reason = 'pose estimation failed' if found_count == n else f'{n - found_count} of {n} dots lost'
             return self._result('lost', reason, start)
         previous = self._last_px
         self._last_px = image_px
-        self._velocity = np.where(np.isfinite(previous - image_px), image_px - previous, 0.0) \
-            if previous is not None else np.zeros((n, 2))
+        if previous is None:
+            self._velocity = np.zeros((n, 2))
+        else:
+            velocity = image_px - previous
+            self._velocity = velocity if found_count == n and np.isfinite(previous).all() else \
+                np.where(np.isfinite(velocity), velocity, 0.0)
         self._axes = np.array([b.semi_axes if b is not None else (np.nan, np.nan) for b in blobs])
         self._areas = np.array([b.area if b is not None else np.nan for b in blobs])
         self._pose = pose.T_camera_target if pose is not None else None
         lost = ~found
-        if lost.any():
-            reason = f'{lost.sum()} of {n} dots lost: {", ".join(str(i) for i in np.flatnonzero(lost))}'
+        if found_count < n:
+            reason = f'{n - found_count} of {n} dots lost: {", ".join(str(i) for i in np.flatnonzero(lost))}'
             return TrackResult('lost', reason, points, lost, pose, _ms(start), image_px)
         return TrackResult('ok', '', points, lost, pose, _ms(start), image_px)
 
@@ -298,89 +300,103 @@ class DotTracker:
         Coverage c = (I - bg)/(fg - bg) summed over the disc of radius a + margin + edge_px around the
         centre, bg a plane fitted to the ring outside it (minus `exclude`d blobs), fg one fitted to the
         disc of radius b - margin - 1.5 inside the dot. When the result is farther than `margin` from
-        `centre`, measured again around the result (3 tries).
+        `centre`, measured again around the result (3 tries). Only the stencil's pixels are read.
         """
         o = self.options
-        dark = self.target.polarity == 'dark_on_light'
+        sign = -1.0 if self.target.polarity == 'dark_on_light' else 1.0
         height, width = gray.shape
+        x, y = float(centre[0]), float(centre[1])
         for _ in range(3):
-            r_weight = int(np.ceil(a + margin + o.edge_px))
-            r_inner = max(int(b - margin - 1.5), 1)
-            R = r_weight + o.ring_px
-            cx, cy = int(round(centre[0])), int(round(centre[1]))
             reach = a + margin + 1.0
-            if min(centre) < reach or centre[0] + reach > width - 1 or centre[1] + reach > height - 1:
+            if x < reach or y < reach or x + reach > width - 1 or y + reach > height - 1:
                 return None       # the dot may be clipped by the image border
-            x0, y0, x1, y1 = max(cx - R, 0), max(cy - R, 0), min(cx + R + 1, width), min(cy + R + 1, height)
-            masks = self._masks(r_weight, r_inner, R)
-            cut = (slice(y0 - cy + R, y1 - cy + R), slice(x0 - cx + R, x1 - cx + R))
-            whole = (x1 - x0, y1 - y0) == (2 * R + 1, 2 * R + 1)
-            patch = gray[y0:y1, x0:x1]
-            patch = np.float32(255.0) - patch if dark else patch.astype(np.float32)
-            ring = masks['ring'][cut]
-            if exclude is not None:
-                clear = cv2.dilate(exclude[y0:y1, x0:x1], self._kernel) == 0
-                ring = ring * clear
-            background = _plane(patch, ring, masks['ring_moments'] if whole and exclude is None else None)
-            foreground = _plane(patch, masks['inner'][cut], masks['inner_moments'] if whole else None,
-                                planar=r_inner >= MIN_PLANE_RADIUS_PX)
-            if background is None or foreground is None:
+            r_weight = math.ceil(a + margin + o.edge_px)
+            stencil = self._stencil(r_weight, max(int(b - margin - 1.5), 1), r_weight + o.ring_px)
+            R, cx, cy = stencil.R, round(x), round(y)
+            if exclude is None and R <= cx < width - R and R <= cy < height - R:
+                values = gray[cy - R:cy + R + 1, cx - R:cx + R + 1].astype(np.float64).ravel()
+                fit, moments = stencil.fit, stencil.moments
+            else:
+                values, fit, moments = self._partial_stencil(gray, stencil, cx, cy, exclude)
+                if values is None:
+                    return None
+            planes = (fit @ values).reshape(2, 3)      # background and foreground planes a + b·u + c·v
+            planes[1] -= planes[0]                     # foreground - background: the contrast
+            if sign * planes[1, 0] < o.min_contrast:   # at the stencil's centre
                 return None
-            u, v = self._coordinates[None, :x1 - x0], self._coordinates[:y1 - y0, None]
-            bg = background[0] + background[1] * u + background[2] * v
-            contrast = foreground - np.asarray(background)
-            if contrast[0] + contrast[1] * (cx - x0) + contrast[2] * (cy - y0) < o.min_contrast:
+            background, contrast = planes @ stencil.design
+            values -= background
+            values /= contrast                         # the coverage
+            m00, m10, m01, m20, m11, m02 = (moments @ values).tolist()
+            if m00 <= 0:
                 return None
-            m = cv2.moments((patch - bg) / (foreground[0] + foreground[1] * u + foreground[2] * v - bg)
-                            * masks['weight'][cut])
-            if m['m00'] <= 0:
-                return None
-            found = np.array([m['m10'] / m['m00'] + x0, m['m01'] / m['m00'] + y0])
-            half_trace = (m['mu20'] + m['mu02']) / (2 * m['m00'])
-            det = (m['mu20'] * m['mu02'] - m['mu11'] ** 2) / m['m00'] ** 2
-            root = np.sqrt(max(half_trace ** 2 - det, 0.0))
+            u, v = m10 / m00, m01 / m00
+            mu20, mu11, mu02 = m20 / m00 - u * u, m11 / m00 - u * v, m02 / m00 - v * v
+            half_trace = (mu20 + mu02) / 2
+            root = math.sqrt(max(half_trace ** 2 - (mu20 * mu02 - mu11 ** 2), 0.0))
             if half_trace + root <= 0:
                 return None       # the 'dot' is noise
-            semi_axes = 2 * np.sqrt(half_trace + root), 2 * np.sqrt(max(half_trace - root, 0.0))
-            shift = float(np.abs(found - centre).max())
+            semi_axes = 2 * math.sqrt(half_trace + root), 2 * math.sqrt(max(half_trace - root, 0.0))
+            shift = max(abs(cx + u - x), abs(cy + v - y))
+            x, y = cx + u, cy + v
             if shift <= margin:
-                return _Blob(found, float(m['m00']), semi_axes)
+                return _Blob(np.array([x, y]), m00, semi_axes)
             # the dot is not where it was assumed to be (and may have been cut): measure again there
-            centre, a, b, margin = found, max(a, semi_axes[0]), max(b, semi_axes[1]), shift
+            a, b, margin = max(a, semi_axes[0]), max(b, semi_axes[1]), shift
         return None
 
-    def _masks(self, r_weight: int, r_inner: int, R: int) -> dict:
-        """Float32 disc (weights), inner disc (fg plane) and ring (bg plane) masks of a (2R+1)² patch,
-        with the geometric moments of the last two; cached by size."""
+    def _stencil(self, r_weight: int, r_inner: int, R: int) -> '_Stencil':
+        """The measurement stencil of these radii; cached (the last 32 used)."""
         key = (r_weight, r_inner, R)
-        if key not in self._mask_cache:
-            y, x = np.mgrid[-R:R + 1, -R:R + 1]
-            r2 = x * x + y * y
-            masks = {'weight': (r2 <= r_weight ** 2).astype(np.float32),
-                     'inner': (r2 <= r_inner ** 2).astype(np.float32),
-                     'ring': ((r2 > (r_weight + 1) ** 2) & (r2 <= R ** 2)).astype(np.float32)}
-            masks['ring_moments'] = cv2.moments(masks['ring'])
-            masks['inner_moments'] = cv2.moments(masks['inner'])
-            self._mask_cache[key] = masks
-        return self._mask_cache[key]
+        stencil = self._stencils.pop(key, None) or _Stencil.of(r_weight, r_inner, R)
+        self._stencils[key] = stencil
+        if len(self._stencils) > 32:
+            del self._stencils[next(iter(self._stencils))]
+        return stencil
+
+    def _partial_stencil(self, gray: np.ndarray, stencil: '_Stencil', cx: int, cy: int,
+                         exclude: Optional[np.ndarray]):
+        """(values, fit, moments) of a stencil cut by the image border or with `exclude`d blobs
+        (dilated by edge_px) near its ring: the planes fitted to the usable pixels only, the moments
+        over the usable part of the weight disc; (None, None, None) when too few pixels are left."""
+        R, (height, width) = stencil.R, gray.shape
+        x0, y0, x1, y1 = max(cx - R, 0), max(cy - R, 0), min(cx + R + 1, width), min(cy + R + 1, height)
+        cut = (slice(y0 - cy + R, y1 - cy + R), slice(x0 - cx + R, x1 - cx + R))
+        values, usable = np.zeros((2 * R + 1, 2 * R + 1)), np.zeros((2 * R + 1, 2 * R + 1), dtype=bool)
+        values[cut], usable[cut] = gray[y0:y1, x0:x1], True
+        values, usable = values.ravel(), usable.ravel()
+        ring = stencil.ring & usable
+        if exclude is not None:
+            clear = np.zeros_like(usable)
+            clear.reshape(2 * R + 1, 2 * R + 1)[cut] = cv2.dilate(exclude[y0:y1, x0:x1], self._kernel) == 0
+            ring &= clear
+        fit = np.zeros_like(stencil.fit)
+        for rows, pixels, planar in ((slice(0, 3), ring, True),
+                                     (slice(3, 6), stencil.inner & usable, stencil.inner_planar)):
+            part = _plane_fit(stencil.design[1, pixels], stencil.design[2, pixels], planar)
+            if part is None:
+                return None, None, None
+            fit[rows, pixels] = part
+        return values, fit, stencil.moments * usable
 
     def _track_dots(self, gray: np.ndarray, predicted: np.ndarray) -> list:
         """Each dot measured around its predicted position (its search window); None when it is not
         there, or when another dot is so close that the windows overlap (then the whole frame is searched)."""
         o = self.options
-        gates = _gates(predicted)
-        axes = np.where(np.isfinite(self._axes), self._axes, np.nanmax(self._axes, axis=0))
-        reach = axes[:, 0] + o.search_margin_px + o.edge_px + o.ring_px + 1
-        crowded = 2 * gates < reach + axes[:, 0].max()
+        gates = _gates(predicted).tolist()
+        axes = self._axes if np.isfinite(self._axes).all() else \
+            np.where(np.isfinite(self._axes), self._axes, np.nanmax(self._axes, axis=0))
+        largest = float(axes[:, 0].max())
         blobs = []
-        for i, p in enumerate(predicted):
+        for (x, y), (a, b), gate, area in zip(predicted.tolist(), axes.tolist(), gates, self._areas.tolist()):
+            reach = a + o.search_margin_px + o.edge_px + o.ring_px + 1
             blob = None
-            if not crowded[i] and np.isfinite(p[0]):
-                blob = self._measure(gray, p, axes[i, 0], axes[i, 1], o.search_margin_px)
+            if 2 * gate >= reach + largest and math.isfinite(x):
+                blob = self._measure(gray, (x, y), a, b, o.search_margin_px)
             if blob is not None:
-                grown = blob.area / self._areas[i]      # NaN when the dot was lost in the last frame
-                far = np.linalg.norm(blob.centroid - p) >= gates[i]
-                if far or (np.isfinite(grown) and not 0.5 < grown < 2.0):
+                grown = blob.area / area      # NaN when the dot was lost in the last frame
+                far = math.hypot(blob.centroid[0] - x, blob.centroid[1] - y) >= gate
+                if far or (math.isfinite(grown) and not 0.5 < grown < 2.0):
                     blob = None
             blobs.append(blob)
         return blobs
@@ -427,7 +443,7 @@ class DotTracker:
         points, jacobian_det = self._undistort(centroids, with_area_scale=True)
         pose = estimate_pose(points, self.target.points, self.camera, method=self.options.pose_method,
                              planar=self.target.planar, refine=False)     # refined once the order is known
-        if pose is None or not self._reprojects_well(pose, points):
+        if pose is None or pose.reprojection_error_px > self._error_limit(points):
             return None
         predicted = self._predicted_areas(points, pose.T_camera_target)
         if predicted is None:
@@ -456,9 +472,6 @@ class DotTracker:
         """Largest acceptable RMS reprojection error (px) for these image points."""
         centred = points - points.sum(axis=0) / len(points)
         return self.options.max_reprojection_error * float(np.sqrt((centred * centred).sum() / len(points)))
-
-    def _reprojects_well(self, pose: PoseEstimate, points: np.ndarray) -> bool:
-        return pose.reprojection_error_px <= self._error_limit(points)
 
     def _size_tolerance(self) -> float:
         d = np.sort(self.target.dot_diameters)
@@ -519,62 +532,80 @@ class DotTracker:
         """Perspective bias (n_found, 2) of the found dots' centroids: ellipse centre - projected centre."""
         if not self.options.correct_perspective_bias:
             return np.zeros((int(found.sum()), 2))
-        model = self.target.points[found]
-        axes = (self.target.dot_axes[0][found], self.target.dot_axes[1][found])
-        conics = circle_conics(self.camera.matrix, T_camera_target, model, axes,
-                               self.target.dot_diameters[found] / 2)
-        if not np.all(np.isfinite(conics)):
-            return np.zeros((len(model), 2))
-        return conic_centres(conics) - self.camera.project(transform_points(T_camera_target, model),
-                                                           distort=False)
+        target = self.target
+        bias = perspective_bias(self.camera.matrix, T_camera_target, target.points[found],
+                                target.normals[found], target.dot_diameters[found] / 2)
+        return bias if np.isfinite(bias).all() else np.zeros_like(bias)
 
     def _measure_pose(self, image_px: np.ndarray, found: np.ndarray, start_pose: Optional[np.ndarray]):
-        """Undistorted points (perspective bias removed) and the pose from the found dots.
+        """Undistorted points (perspective bias removed), the pose from the found dots and the largest
+        acceptable reprojection error (`_error_limit`).
 
         With a start pose (the last frame's, or the one that ordered the dots): the bias at that pose,
-        then Levenberg-Marquardt from it. Otherwise (or if that does not fit): `estimate_pose`, then
+        then Gauss-Newton from it. Otherwise (or if that does not fit): `estimate_pose`, then
         `bias_iterations` rounds of bias removal and refinement.
         """
         n = len(self.target.points)
         points = np.full((n, 2), np.nan)
         if not found.any():
-            return points, None
-        measured, _ = self._undistort(image_px[found])
-        model = self.target.points[found]
+            return points, None, 0.0
+        every = found.all()
+        measured, _ = self._undistort(image_px if every else image_px[found])
+        model = self.target.points if every else self.target.points[found]
+        limit = self._error_limit(measured)
         if start_pose is not None:
             points[found] = measured - self._bias(start_pose, found)
             pose = refine_pose(points[found], model, self.camera, start_pose)
-            if pose is not None and self._reprojects_well(pose, points[found]):
-                return points, pose
+            if pose is not None and pose.reprojection_error_px <= limit:
+                return points, pose, limit
         points[found] = measured
         pose = estimate_pose(measured, model, self.camera, self._pose, self.options.pose_method,
                              planar=self.target.planar)
         for _ in range(self.options.bias_iterations if pose is not None else 0):
             points[found] = measured - self._bias(pose.T_camera_target, found)
             pose = refine_pose(points[found], model, self.camera, pose.T_camera_target)
-        return points, pose
+        return points, pose, limit
 
 
-def _plane(patch: np.ndarray, mask: np.ndarray, geometric: Optional[dict] = None, planar: bool = True):
-    """Least-squares plane (a, b, c): a + b·u + c·v in patch coordinates, through the mask's pixels
-    (float32 0/1); `geometric`: cv2.moments of the mask when already known; planar=False: a constant."""
-    g = geometric or cv2.moments(mask)
-    n, su, sv, suu, suv, svv = g['m00'], g['m10'], g['m01'], g['m20'], g['m11'], g['m02']
+@dataclass(frozen=True)
+class _Stencil:
+    """Masks and matrices of a dot's measurement on the (2R+1)² square patch around an integer
+    centre, pixels row-major: the weight disc (radius r_weight), the inner disc (radius r_inner:
+    the foreground plane) and the ring r_weight + 1 < r <= R (the background plane)."""
+
+    R: int
+    inner_planar: bool    # the foreground is a plane (else a constant): r_inner >= MIN_PLANE_RADIUS_PX
+    inner: np.ndarray     # (S,) bool
+    ring: np.ndarray      # (S,) bool
+    design: np.ndarray    # (3, S): 1, u, v (offsets from the centre)
+    fit: np.ndarray       # (6, S): fit @ values = background plane (a, b, c), foreground plane (a, b, c)
+    moments: np.ndarray   # (6, S): 1, u, v, u², uv, v² on the weight disc, 0 elsewhere
+
+    @staticmethod
+    def of(r_weight: int, r_inner: int, R: int) -> '_Stencil':
+        v, u = np.mgrid[-R:R + 1, -R:R + 1].reshape(2, -1).astype(np.float64)
+        r2 = u * u + v * v
+        inner, ring = r2 <= r_inner ** 2, (r2 > (r_weight + 1) ** 2) & (r2 <= R ** 2)
+        inner_planar = r_inner >= MIN_PLANE_RADIUS_PX
+        fit = np.zeros((6, len(u)))
+        fit[:3, ring] = _plane_fit(u[ring], v[ring])
+        fit[3:, inner] = _plane_fit(u[inner], v[inner], inner_planar)
+        moments = np.stack((np.ones_like(u), u, v, u * u, u * v, v * v)) * (r2 <= r_weight ** 2)
+        return _Stencil(R, inner_planar, inner, ring, np.stack((np.ones_like(u), u, v)), fit, moments)
+
+
+def _plane_fit(u: np.ndarray, v: np.ndarray, planar: bool = True) -> Optional[np.ndarray]:
+    """(3, N) matrix F such that F @ values is the least-squares plane (a, b, c), a + b·u + c·v, through
+    the values at pixels (u, v); a constant (their mean) when not planar or the pixels lie on a line;
+    None for fewer than 3 pixels."""
+    n = len(u)
     if n < 3:
         return None
-    i = cv2.moments(patch * mask)
-    si, sui, svi = i['m00'], i['m10'], i['m01']
-    if not planar:
-        return si / n, 0.0, 0.0
-    # Cramer's rule on the 3x3 normal equations
-    c00, c01, c02 = suu * svv - suv * suv, suv * sv - su * svv, su * suv - suu * sv
-    det = n * c00 + su * c01 + sv * c02
-    if det <= 1e-9 * n * suu * svv:
-        return si / n, 0.0, 0.0     # pixels on a line: a constant level
-    a = (si * c00 + sui * c01 + svi * c02) / det
-    b = (si * c01 + sui * (n * svv - sv * sv) + svi * (su * sv - n * suv)) / det
-    c = (si * c02 + sui * (sv * su - n * suv) + svi * (n * suu - su * su)) / det
-    return a, b, c
+    design = np.column_stack((np.ones(n), u, v))
+    normal = design.T @ design
+    if planar and np.linalg.det(normal) > 1e-9 * n * normal[1, 1] * normal[2, 2]:
+        return np.linalg.solve(normal, design.T)
+    return np.vstack((np.full(n, 1.0 / n), np.zeros((2, n))))
 
 
 def _is_integer(value) -> bool:
@@ -582,11 +613,12 @@ def _is_integer(value) -> bool:
 
 
 def _gates(predicted: np.ndarray) -> np.ndarray:
-    """Half the distance from each predicted dot to its nearest neighbour: a blob within it is unique."""
-    distances = np.linalg.norm(predicted[:, None, :] - predicted[None, :, :], axis=2)
-    np.fill_diagonal(distances, np.inf)
-    nearest = np.nanmin(np.where(np.isfinite(distances), distances, np.inf), axis=1)
-    return 0.5 * nearest
+    """Half the distance from each predicted dot to its nearest neighbour: a blob within it is unique
+    (inf for a dot without a finite prediction or neighbour)."""
+    d = predicted[:, None, :] - predicted[None, :, :]
+    squared = (d * d).sum(axis=2)
+    np.fill_diagonal(squared, np.inf)
+    return 0.5 * np.sqrt(np.fmin.reduce(squared, axis=1))     # fmin ignores the NaN of lost dots
 
 
 def _ms(start: float) -> float:

@@ -8,6 +8,7 @@ bad data and never returns NaN.
 The reference frame of the poses is whatever frame the goal's and the measurement's `camera_pose` are
 expressed in (the simulator uses the target frame, the camera looking along its z axis).
 """
+import math
 import time
 from typing import Optional
 
@@ -87,7 +88,8 @@ class VisualServoController:
             if self._goal_problem:
                 raise BadInput(self._goal_problem)
             twist, iterations = self._twist(*self._check_measurement(m))
-            if not np.isfinite(twist).all():
+            twist = np.asarray(twist, dtype=float).reshape(6).tolist()
+            if not all(map(math.isfinite, twist)):
                 raise ControlFailure('solver_failed', 'the controller produced a non-finite twist')
             out = ControlOutput(self._limit(twist), 'ok', '', 0.0, int(iterations))
         except BadInput as exc:
@@ -110,10 +112,11 @@ class VisualServoController:
         config = self.config
         self._free = np.flatnonzero(np.asarray(config.axis_mask, dtype=bool))
         self._v_lower, self._v_upper = config.velocity_box()
+        self._box = (self._v_lower.tolist(), self._v_upper.tolist())
 
-    def _limit(self, twist: np.ndarray) -> np.ndarray:
-        """The twist inside the velocity box, masked axes exactly 0 (see `limit_twist`)."""
-        return limit_twist(twist, self._v_lower, self._v_upper)
+    def _limit(self, twist: list) -> np.ndarray:
+        """The twist (6 floats) inside the velocity box, masked axes exactly 0 (see `limit_twist`)."""
+        return np.array(_limited(twist, *self._box))
 
     def _check_goal(self, goal):
         """(features, depths, pose) of a goal as float arrays, None where not read."""
@@ -150,23 +153,27 @@ class ControlFailure(Exception):
         self.status, self.reason = status, reason
 
 
-def limit_twist(twist, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+def limit_twist(twist, lower, upper) -> np.ndarray:
     """Scale a twist uniformly into the box [lower, upper] (direction kept), then clip exactly.
 
     Masked axes have lower = upper = 0 and come out exactly 0.0. The uniform scaling keeps the
     direction the baselines ask for; for SOCO, whose twist is already inside the box up to solver
     tolerance, it only removes that tolerance.
     """
-    twist = np.asarray(twist, dtype=float).reshape(6)
-    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    six = (np.asarray(a, dtype=float).reshape(6).tolist() for a in (twist, lower, upper))
+    return np.array(_limited(*six))
+
+
+def _limited(twist: list, lower: list, upper: list) -> list:
+    """`limit_twist` on lists of 6 floats (plain float arithmetic: the per-tick path)."""
     scale = 1.0
-    for value, lo, hi in zip(twist.tolist(), lower.tolist(), upper.tolist()):
+    for value, lo, hi in zip(twist, lower, upper):
         if value > hi > 0.0:
             scale = min(scale, hi / value)
         elif value < lo < 0.0:
             scale = min(scale, lo / value)
-    out = np.minimum(np.maximum(twist * scale, lower), upper)
-    return out + 0.0  # no negative zeros
+    # clipped, and + 0.0: no negative zeros
+    return [min(max(value * scale, lo), hi) + 0.0 for value, lo, hi in zip(twist, lower, upper)]
 
 
 def make_controller(config: ControllerConfig, camera: PinholeCamera) -> VisualServoController:
@@ -185,7 +192,7 @@ def _features(value, n: Optional[int], name: str) -> np.ndarray:
         raise BadInput(f'{name}: expected shape (n, 2), got {a.shape}')
     if n is not None and a.shape[0] != n:
         raise BadInput(f'{name}: {a.shape[0]} points but the goal has {n}')
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise BadInput(f'{name}: contains NaN or inf')
     return a
 
@@ -194,7 +201,7 @@ def _depths(value, n: int, name: str) -> np.ndarray:
     a = _float_array(value, name)
     if a.shape != (n,):
         raise BadInput(f'{name}: expected shape ({n},), got {a.shape}')
-    if not (a > 0.0).all() or not np.isfinite(a).all():
+    if not all(0.0 < z < math.inf for z in a.tolist()):
         raise BadInput(f'{name}: every depth must be finite and positive')
     return a
 
@@ -203,16 +210,22 @@ def _pose(value, name: str) -> np.ndarray:
     T = _float_array(value, name)
     if T.shape != (4, 4):
         raise BadInput(f'{name}: expected a 4x4 transform, got shape {T.shape}')
-    if not np.isfinite(T).all():
+    flat = T.ravel().tolist()
+    if not all(map(math.isfinite, flat)):
         raise BadInput(f'{name}: contains NaN or inf')
-    (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = T.tolist()
+    a, b, c, _, d, e, f, _, g, h, i, _ = flat[:12]
     # columns orthonormal and det = +1: a proper rotation
     gram = (a * a + d * d + g * g - 1.0, b * b + e * e + h * h - 1.0, c * c + f * f + i * i - 1.0,
             a * b + d * e + g * h, a * c + d * f + g * i, b * c + e * f + h * i,
             a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) - 1.0)
-    if max(abs(x) for x in gram) > ROTATION_TOLERANCE:
+    if max(map(abs, gram)) > ROTATION_TOLERANCE:
         raise BadInput(f'{name}: the rotation block is not a rotation matrix')
     return T
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """No NaN or inf in a (plain floats: faster than np.isfinite on a few numbers)."""
+    return all(map(math.isfinite, a.ravel().tolist()))
 
 
 def _float_array(value, name: str) -> np.ndarray:

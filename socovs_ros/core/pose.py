@@ -37,17 +37,26 @@ def rotation_z(a: float) -> np.ndarray:
 
 def rotation_from_ypr(phi: float, theta: float, psi: float) -> np.ndarray:
     """R = Rz(φ)·Ry(θ)·Rx(ψ) (eq. 2.6)."""
+    return np.array(_rotation_rows(phi, theta, psi))
+
+
+def _rotation_rows(phi: float, theta: float, psi: float) -> list:
+    """The rows of R(φ, θ, ψ) (eq. 2.6) as lists of floats."""
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
-    return np.array([[cf * ct, cf * st * sp - sf * cp, cf * st * cp + sf * sp],
-                     [sf * ct, sf * st * sp + cf * cp, sf * st * cp - cf * sp],
-                     [-st, ct * sp, ct * cp]])
+    return [[cf * ct, cf * st * sp - sf * cp, cf * st * cp + sf * sp],
+            [sf * ct, sf * st * sp + cf * cp, sf * st * cp - cf * sp],
+            [-st, ct * sp, ct * cp]]
 
 
 def ypr_from_rotation(R: np.ndarray) -> np.ndarray:
     """[φ, θ, ψ] with R = Rz(φ)·Ry(θ)·Rx(ψ); θ in [-π/2, π/2]."""
-    r = np.asarray(R, dtype=float).tolist()
+    return np.array(_ypr(np.asarray(R, dtype=float).tolist()))
+
+
+def _ypr(r) -> tuple:
+    """(φ, θ, ψ) of the rotation whose rows start the nested list r (R or T as lists)."""
     theta = math.asin(min(1.0, max(-1.0, -r[2][0])))
     if abs(math.cos(theta)) > 1e-9:
         phi = math.atan2(r[1][0], r[0][0])
@@ -55,7 +64,7 @@ def ypr_from_rotation(R: np.ndarray) -> np.ndarray:
     else:  # gimbal lock: put all of the rotation about z into φ
         phi = math.atan2(-r[0][1], r[1][1])
         psi = 0.0
-    return np.array([phi, theta, psi])
+    return phi, theta, psi
 
 
 def transform(R: np.ndarray, t) -> np.ndarray:
@@ -92,7 +101,8 @@ def xyz_rpy_deg_from_transform(T: np.ndarray):
 
 def pose_vector(T: np.ndarray) -> np.ndarray:
     """The paper's pose P = [x, y, z, φ, θ, ψ] of a transform T_world_camera."""
-    return np.concatenate((T[:3, 3], ypr_from_rotation(T[:3, :3])))
+    r = np.asarray(T, dtype=float).tolist()
+    return np.array([r[0][3], r[1][3], r[2][3], *_ypr(r)])
 
 
 def transform_from_pose_vector(P) -> np.ndarray:
@@ -103,9 +113,14 @@ def transform_from_pose_vector(P) -> np.ndarray:
 
 def pose_error(P, P_desired) -> np.ndarray:
     """Camera error e_c = P - P* (eq. 2.4) with the angle differences wrapped to (-π, π]."""
-    e = np.asarray(P, dtype=float) - np.asarray(P_desired, dtype=float)
-    e[3:] = wrap_angle(e[3:])
-    return e
+    x, y, z, phi, theta, psi = (np.asarray(P, dtype=float) - np.asarray(P_desired, dtype=float)).tolist()
+    return np.array([x, y, z, _wrap(phi), _wrap(theta), _wrap(psi)])
+
+
+def _wrap(angle: float) -> float:
+    """wrap_angle of one float (the same arithmetic, without the array round trip)."""
+    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
+    return math.pi if wrapped == -math.pi else wrapped
 
 
 def transition_matrix(phi: float, theta: float) -> np.ndarray:
@@ -122,19 +137,26 @@ def inverse_transition_matrix(phi: float, theta: float) -> np.ndarray:
 
 
 def pose_jacobian(P) -> np.ndarray:
-    """G_c (eq. 2.9): Ṗ = G_c v_c for a twist v_c = [v, ω] in the camera frame."""
-    P = np.asarray(P, dtype=float).reshape(6)
-    phi, theta, psi = float(P[3]), float(P[4]), float(P[5])
-    if abs(math.cos(theta)) < MIN_ABS_COS_PITCH:
+    """G_c (eq. 2.9): Ṗ = G_c v_c for a twist v_c = [v, ω] in the camera frame.
+
+    G_c = [R 0; 0 T⁻¹R], and T⁻¹(φ, θ)·R(φ, θ, ψ) depends on θ and ψ only (the Euler rates of the
+    body angular velocity): [[0, sψ/cθ, cψ/cθ], [0, cψ, -sψ], [1, sψ·tθ, cψ·tθ]].
+    """
+    _, _, _, phi, theta, psi = np.asarray(P, dtype=float).reshape(6).tolist()
+    ct = math.cos(theta)
+    if abs(ct) < MIN_ABS_COS_PITCH:
         raise SingularOrientationError(
             f'pitch θ = {math.degrees(theta):.2f}° makes T (eq. 2.7) singular '
             f'(|cos θ| < {MIN_ABS_COS_PITCH}); express the poses in another reference frame '
             '(e.g. the desired camera frame)')
-    R = rotation_from_ypr(phi, theta, psi)
-    G = np.zeros((6, 6))
-    G[:3, :3] = R
-    G[3:, 3:] = inverse_transition_matrix(phi, theta) @ R
-    return G
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation_rows(phi, theta, psi)
+    cp, sp, tt = math.cos(psi), math.sin(psi), math.sin(theta) / ct
+    return np.array([r00, r01, r02, 0.0, 0.0, 0.0,
+                     r10, r11, r12, 0.0, 0.0, 0.0,
+                     r20, r21, r22, 0.0, 0.0, 0.0,
+                     0.0, 0.0, 0.0, 0.0, sp / ct, cp / ct,
+                     0.0, 0.0, 0.0, 0.0, cp, -sp,
+                     0.0, 0.0, 0.0, 1.0, sp * tt, cp * tt]).reshape(6, 6)
 
 
 def skew(w) -> np.ndarray:

@@ -28,7 +28,13 @@ Choices that the paper leaves open, and why:
   relaxed to its current coordinate for this tick: it may not move further out, and may move in.
 - Scaling: every right-hand side is divided by σ = ‖[e_c; w e_s]‖ (the problem is homogeneous in
   (e, v, τ, bounds)), so the solver always sees a unit error and the relative accuracy of the cone
-  (3.17) does not degrade as the error shrinks; the twist is multiplied back by σ.
+  (3.17) does not degrade as the error shrinks; the twist is multiplied back by σ. The scaled box
+  bounds grow like 1/σ; near the goal (σ ~ 1e-8) they reach 1e10, and Clarabel then wrongly reports
+  'DualInfeasible' at its first iteration. A bound that the cone (3.17) already implies is therefore
+  capped: with ‖E‖ = 1, ‖J v‖ ≤ 1 + λ < 2, so |(L Δt v)_i| < 2/w and, as every singular value of
+  G_c is ≥ 1/√3 (the columns of T are unit vectors), |v_j| < 2√3/Δt. Capping the scaled visibility
+  bounds at VISIBILITY_CAP/w and the velocity bounds at VELOCITY_CAP/Δt (twice those) leaves the
+  feasible set unchanged.
 - Speed: one persistent Clarabel solver per problem structure (number of points, free axes, finite
   velocity limits, visibility on/off; rebuilt by set_goal, reset and update_config), updated in place
   with `update(A=..., b=...)` on a fixed CSC pattern that keeps explicit zeros, each cone QR-compressed
@@ -54,6 +60,9 @@ CONVERGED_NORM = 1e-12
 DEGENERATE_NORM = 1e-12
 #: Clarabel's feasibility and duality-gap tolerances (see clarabel_settings).
 TOLERANCE = 1e-7
+#: Caps of the σ-scaled box bounds, times 1/w (visibility) and 1/Δt (velocity): twice what (3.17) implies.
+VISIBILITY_CAP = 4.0
+VELOCITY_CAP = 4.0 * math.sqrt(3.0)
 
 _INFEASIBLE = {clarabel.SolverStatus.PrimalInfeasible, clarabel.SolverStatus.AlmostPrimalInfeasible}
 
@@ -79,41 +88,24 @@ def clarabel_settings() -> clarabel.DefaultSettings:
     return settings
 
 
-def _line_residual_factor(B: np.ndarray, u: np.ndarray, M: np.ndarray, dt: float, out: np.ndarray) -> None:
-    """Write into `out` (r x m) an upper-triangular R with ‖R v‖ = ‖A_u M v Δt‖, A_u = I - uuᵀ/uᵀu.
-
-    [u, MΔt] = Q R gives A_u M Δt = Q[:, 1:] R[1:, 1:]; rows of `out` that R[1:, 1:] lacks are 0.
-    When u ≈ 0, A_u = I (the distance to the point 0) and R is that of MΔt. B is QR scratch
-    (rows x m+1, Fortran order); the entries below the diagonals are ignored by the pattern.
-    """
-    np.multiply(M, dt, out=B[:, 1:])
-    r = out.shape[0]
-    if float(u @ u) <= DEGENERATE_NORM ** 2:
-        out[:] = dgeqrf(B[:, 1:], overwrite_a=True)[0][:r]
-        return
-    B[:, 0] = u
-    R = dgeqrf(B, overwrite_a=True)[0]
-    k = min(r, R.shape[0] - 1)
-    out[:k] = R[1:k + 1, 1:]
-    out[k:] = 0.0
-
-
 class SocoProblem:
     """The SOCO cone program for one structure, with a persistent Clarabel solver on a fixed pattern.
 
     Variables x = [v_free (m), τ_c, τ_s]. Every cone ‖M v + c‖ ≤ t goes to Clarabel in QR-compressed
-    form ‖R [v; 1]‖ ≤ t with [M c] = Q R (LAPACK dgeqrf; R upper triangular, at most m + 1 rows): the
-    same cone with fewer rows whatever the number of points. For the distance to the line through u,
-    ‖A_u M v‖ = ‖R[1:, 1:] v‖ with [u M] = Q R, so the projector is never formed and its null direction
-    leaves no rounding residue. Rows (s = b - A x ∈ K), in this order:
-      SOC 1+(m+1) (3.17): [λ ; R1 [v; 1]]   [J E] = Q1 R1,  J = [G; w L]Δt,  E = [e_c; w e_s]/σ
+    form (LAPACK dgeqrf; R upper triangular, at most m + 1 rows): the same cone with fewer rows
+    whatever the number of points. For the distance to the line through u, ‖A_u M v‖ = ‖R[1:, 1:] v‖
+    with [u M] = Q R, so the projector is never formed and its null direction leaves no rounding
+    residue. Rows (s = b - A x ∈ K), in this order:
+      SOC 1+(m+1) (3.17): [λ ; R1 [v; 1/σ]]  [J E] = Q1 R1,  J = [G; w L]Δt,  E = [e_c; w e_s]
       SOC 1+r2    (3.20): [τ_c ; R2 v]      [e_c  G Δt] = Q R,  R2 = R[1:, 1:],   r2 = min(6, m)
       SOC 1+r3    (3.21): [τ_s ; R3 v]      [e_s  L Δt] = Q R,  R3 = R[1:, 1:],   r3 = min(2n, m)
       NN          (3.22): hi - s - L Δt v ≥ 0,  s - lo + L Δt v ≥ 0   (when image_bounds are set)
       NN          (3.23): hi_j - v_j ≥ 0,  v_j - lo_j ≥ 0   for the free axes with a finite limit
-    (R2, R3 get one more row when u ≈ 0 and A_u = I: R of M itself.) The pattern of A (the upper
-    triangles, the dense visibility rows, the ±1 of τ and of the velocity rows) depends only on the
-    structure, so every tick is an in-place `update` of the values.
+    (R2, R3 get one more row when u ≈ 0 and A_u = I: R of M Δt itself; a row that R[1:, 1:] lacks is
+    0.) The pattern of A (the upper triangles, the dense visibility rows, the ±1 of τ and of the
+    velocity rows) depends only on the structure. Per tick, the matrices [J E], [e_c G Δt],
+    [e_s L Δt], ±L Δt are written into one flat work buffer, factorised there in place, and A's values
+    are one gather from it (`index`, one per case of u ≈ 0), handed to the solver by `update`.
     """
 
     def __init__(self, n_points: int, free: np.ndarray, v_lower: np.ndarray, v_upper: np.ndarray,
@@ -130,38 +122,68 @@ class SocoProblem:
         self.v_bounds = np.array([[v_upper[free[j]], -v_lower[free[j]]] for j in bounded]).reshape(-1)
         r2, r3 = min(6, m), min(k2, m)
         # row ranges of the blocks
-        self.rows1 = slice(1, m + 2)                    # R1, after the scalar row 0 of cone (3.17)
+        rows1 = 1                                       # R1, after the scalar row 0 of cone (3.17)
         c2 = m + 2                                      # τ_c row
-        self.rows2 = slice(c2 + 1, c2 + 1 + r2)
         c3 = c2 + 1 + r2                                # τ_s row
-        self.rows3 = slice(c3 + 1, c3 + 1 + r3)
         vis = c3 + 1 + r3
-        self.vis_hi, self.vis_lo = slice(vis, vis + k2), slice(vis + k2, vis + 2 * k2)
         vel = vis + (2 * k2 if self.visibility else 0)
-        self.vel = slice(vel, vel + 2 * len(bounded))
         rows, cols = vel + 2 * len(bounded), m + 2
-        # QR scratch (Fortran order, as LAPACK wants it): [J E], [e_c G Δt], [e_s L Δt]
-        self.B1 = np.zeros((6 + k2, m + 1), order='F')
-        self.B2 = np.zeros((6, m + 1), order='F')
-        self.B3 = np.zeros((k2, m + 1), order='F')
-        # The dense image of A (Fortran order: columns contiguous) and its fixed sparsity pattern.
-        self.D = np.zeros((rows, cols), order='F')
-        pattern = np.zeros((rows, cols), dtype=bool)
-        upper = np.triu(np.ones((m + 1, m), dtype=bool))
-        pattern[self.rows1, :m] = upper
-        pattern[self.rows2, :m] = upper[:r2]
-        pattern[self.rows3, :m] = upper[:r3]
-        pattern[vis:vel, :m] = True
-        pattern[c2, m] = pattern[c3, m + 1] = True
-        self.D[c2, m] = self.D[c3, m + 1] = -1.0
-        for i, j in enumerate(bounded):
-            pattern[vel + 2 * i, j] = pattern[vel + 2 * i + 1, j] = True
-            self.D[vel + 2 * i, j], self.D[vel + 2 * i + 1, j] = 1.0, -1.0
-        self.flat_index = np.flatnonzero(pattern.ravel(order='F'))
-        self.indices = np.nonzero(pattern.T)[1].astype(np.int64)  # row of each entry, column-major
-        self.indptr = np.concatenate(([0], np.cumsum(pattern.sum(axis=0)))).astype(np.int64)
-        self.data = np.empty(len(self.flat_index))
+        # The work buffer: blocks in Fortran order (as LAPACK wants them), then the constants 1, -1, 0.
+        shapes = [(6 + k2, m + 1), (6, m + 1), (k2, m + 1)] + [(k2, m)] * (2 if self.visibility else 0)
+        offsets = np.concatenate(([0], np.cumsum([r * c for r, c in shapes]))).tolist()
+        self.W = np.zeros(offsets[-1] + 3)
+        one, minus_one, zero = offsets[-1], offsets[-1] + 1, offsets[-1] + 2
+        self.W[one], self.W[minus_one] = 1.0, -1.0
+        blocks = [self.W[o:o + r * c].reshape((r, c), order='F') for o, (r, c) in zip(offsets, shapes)]
+        self.B1, self.B2, self.B3 = blocks[:3]
+        self.G1, self.L1 = self.B1[:6, :m], self.B1[6:, :m]       # J = [G Δt; w L Δt]
+        self.E1c, self.E1s = self.B1[:6, m], self.B1[6:, m]        # E = [e_c; w e_s]
+        self.R1c = self.B1[:m + 1, m]                   # R1 [0; 1], after the factorisation
+        self.M2, self.M3 = self.B2[:, 1:], self.B3[:, 1:]
+        if self.visibility:
+            self.V_hi, self.V_lo = blocks[3:]
+        for block in (self.B1, self.B2, self.B3, self.M2, self.M3):   # dgeqrf must work in place here
+            if not np.shares_memory(dgeqrf(block, overwrite_a=True)[0], self.W):
+                raise RuntimeError('scipy dgeqrf did not factorise the work buffer in place')
+
+        def at(block, i, j):
+            rows_b = shapes[block][0]
+            return offsets[block] + i + j * rows_b
+
+        def line_rows(first, block, r, degenerate):
+            rows_b = shapes[block][0]
+            for i in range(r):
+                for j in range(i, m):
+                    if degenerate:            # R of M Δt, factorised in the columns 1.. of the block
+                        yield first + i, j, at(block, i, 1 + j)
+                    else:                     # R[1:, 1:] of [u M Δt]; rows it lacks are 0
+                        yield first + i, j, at(block, 1 + i, 1 + j) if 1 + i < rows_b else zero
+
+        def entries(degenerate_c, degenerate_s):
+            yield from ((rows1 + i, j, at(0, i, j)) for i in range(m + 1) for j in range(i, m))
+            yield from line_rows(c2 + 1, 1, r2, degenerate_c)
+            yield from line_rows(c3 + 1, 2, r3, degenerate_s)
+            if self.visibility:
+                yield from ((vis + i, j, at(3, i, j)) for i in range(k2) for j in range(m))
+                yield from ((vis + k2 + i, j, at(4, i, j)) for i in range(k2) for j in range(m))
+            for q, j in enumerate(bounded):
+                yield vel + 2 * q, j, one
+                yield vel + 2 * q + 1, j, minus_one
+            yield c2, m, minus_one
+            yield c3, m + 1, minus_one
+
+        self.index = {}
+        for case in ((False, False), (False, True), (True, False), (True, True)):
+            triplets = sorted(entries(*case), key=lambda e: (e[1], e[0]))   # CSC: by column, then row
+            self.index[case] = np.array([e[2] for e in triplets], dtype=np.int64)
+        self.indices = np.array([e[0] for e in triplets], dtype=np.int64)
+        self.indptr = np.searchsorted([e[1] for e in triplets], np.arange(cols + 1)).astype(np.int64)
+        self.shape = (rows, cols)
+        self.data = np.empty(len(self.indices))
         self.b = np.zeros(rows)
+        self.b_1 = self.b[rows1:rows1 + m + 1]
+        self.b_vis, self.b_hi, self.b_lo = self.b[vis:vel], self.b[vis:vis + k2], self.b[vis + k2:vel]
+        self.b_vel = self.b[vel:rows]
         self.q = np.zeros(cols)
         self.q[m + 1] = 1.0
         self.q_changed = True
@@ -173,9 +195,12 @@ class SocoProblem:
         self.settings = clarabel_settings()
         self.solver = None
 
-    def solve(self, e_c, e_s, G, L, s, dt, lam, w, alpha):
-        """(v_free, iterations) of one tick; raises ControlFailure when Clarabel does not solve it."""
-        sigma = self.load(e_c, e_s, G, L, s, dt, lam, w, alpha)
+    def solve(self, e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha):
+        """(v_free as a list, iterations) of one tick; raises ControlFailure when Clarabel does not solve it.
+
+        sigma = ‖[e_c; w e_s]‖ > 0; degenerate = (‖e_c‖ ≈ 0, ‖e_s‖ ≈ 0), the cases A_u = I.
+        """
+        self.load(e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha)
         try:
             solution = self._solve_persistent()
             if solution.status != clarabel.SolverStatus.Solved:
@@ -188,36 +213,43 @@ class SocoProblem:
             if status in _INFEASIBLE:
                 raise ControlFailure('infeasible', f'SOCO infeasible at λ={lam} (Clarabel: {status})')
             raise ControlFailure('solver_failed', f'Clarabel did not solve the SOCO tick: {status}')
-        return np.asarray(solution.x)[:self.m] * sigma, solution.iterations
+        return [x * sigma for x in solution.x[:self.m]], solution.iterations
 
-    def load(self, e_c, e_s, G, L, s, dt, lam, w, alpha) -> float:
-        """Fill A's values, b and q for one tick (nothing allocated but small temporaries); returns σ."""
-        m, D, b, B1 = self.m, self.D, self.b, self.B1
-        sigma = math.sqrt(float(e_c @ e_c) + w * w * float(e_s @ e_s))
-        Gf = G[:, self.free] if m < 6 else G
-        Lf = L[:, self.free] if m < 6 else L
-        # (3.17): [J E] with J = [G; w L]Δt and E = [e_c; w e_s]/σ;  b - A x = -R1 [v; 1]
-        np.multiply(Gf, dt, out=B1[:6, :m])
-        np.multiply(Lf, w * dt, out=B1[6:, :m])
-        np.multiply(e_c, 1.0 / sigma, out=B1[:6, m])
-        np.multiply(e_s, w / sigma, out=B1[6:, m])
-        R1 = dgeqrf(B1, overwrite_a=True)[0][:m + 1]
-        D[self.rows1, :m] = R1[:, :m]
-        b[0] = lam
-        np.negative(R1[:, m], out=b[self.rows1])
-        # (3.20), (3.21): the next errors' distances to the lines through e_c and e_s
-        _line_residual_factor(self.B2, e_c, Gf, dt, D[self.rows2, :m])
-        _line_residual_factor(self.B3, e_s, Lf, dt, D[self.rows3, :m])
+    def load(self, e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha) -> None:
+        """Fill A's values, b and q for one tick (in preallocated buffers: nothing but LAPACK's work)."""
+        if self.m < 6:
+            G, L = G[:, self.free], L[:, self.free]
+        M2, M3 = self.M2, self.M3
+        # [e_c  G Δt] (3.20), [e_s  L Δt] (3.21), [J E] = [G Δt  e_c; w L Δt  w e_s] (3.17), ±L Δt (3.22)
+        np.multiply(G, dt, out=M2)
+        np.multiply(L, dt, out=M3)
+        self.B2[:, 0] = e_c
+        self.B3[:, 0] = e_s
+        self.G1[...] = M2
+        np.multiply(M3, w, out=self.L1)
+        self.E1c[...] = e_c
+        np.multiply(e_s, w, out=self.E1s)
+        b = self.b
         if self.visibility:
-            np.multiply(Lf, dt, out=D[self.vis_hi, :m])
-            np.multiply(Lf, -dt, out=D[self.vis_lo, :m])
-            b[self.vis_hi] = (np.maximum(self.s_hi, s) - s) / sigma
-            b[self.vis_lo] = (s - np.minimum(self.s_lo, s)) / sigma
-        np.multiply(self.v_bounds, 1.0 / sigma, out=b[self.vel])
-        self.q_changed = self.q[m] != alpha
-        self.q[m] = alpha
-        np.take(D.ravel(order='K'), self.flat_index, out=self.data)
-        return sigma
+            self.V_hi[...] = M3
+            np.negative(M3, out=self.V_lo)
+            np.subtract(self.s_hi, s, out=self.b_hi)
+            np.subtract(s, self.s_lo, out=self.b_lo)
+            np.maximum(self.b_vis, 0.0, out=self.b_vis)
+            np.multiply(self.b_vis, 1.0 / sigma, out=self.b_vis)
+            np.minimum(self.b_vis, VISIBILITY_CAP / w, out=self.b_vis)
+        dgeqrf(self.B1, overwrite_a=True)
+        dgeqrf(M2 if degenerate[0] else self.B2, overwrite_a=True)
+        dgeqrf(M3 if degenerate[1] else self.B3, overwrite_a=True)
+        # every right-hand side over σ: b - A x = -R1 [v; 1/σ] for (3.17), the bounds over σ and capped
+        b[0] = lam
+        np.multiply(self.R1c, -1.0 / sigma, out=self.b_1)
+        if self.b_vel.size:
+            np.multiply(self.v_bounds, 1.0 / sigma, out=self.b_vel)
+            np.minimum(self.b_vel, VELOCITY_CAP / dt, out=self.b_vel)
+        self.q_changed = self.q[self.m] != alpha
+        self.q[self.m] = alpha
+        np.take(self.W, self.index[degenerate], out=self.data)
 
     def push(self) -> None:
         """Hand the loaded values to the persistent solver (lists cross into Clarabel ~2x faster)."""
@@ -233,7 +265,7 @@ class SocoProblem:
         return self.solver.solve()
 
     def _solve_fresh(self):
-        A = sparse.csc_matrix((self.data.copy(), self.indices, self.indptr), shape=self.D.shape)
+        A = sparse.csc_matrix((self.data.copy(), self.indices, self.indptr), shape=self.shape)
         self.solver = clarabel.DefaultSolver(self.P, self.q.copy(), A, self.b.copy(), self.cones,
                                              self.settings)
         return self.solver.solve()
@@ -282,19 +314,25 @@ class SocoController(VisualServoController):
         P = pose_vector(pose)
         e_c = pose_error(P, self._goal_P)
         w = self._weight
-        if e_c @ e_c + w * w * (e_s @ e_s) < CONVERGED_NORM ** 2:
-            return np.zeros(6), 0
+        norm2_c, norm2_s = float(e_c @ e_c), float(e_s @ e_s)
+        sigma2 = norm2_c + w * w * norm2_s
+        if sigma2 < CONVERGED_NORM ** 2:
+            return [0.0] * 6, 0
         G = pose_jacobian(P)  # raises SingularOrientationError near θ = ±90°
         L = servo_interaction_matrix(self.camera, features, depths, self._goal_features,
                                      self._goal_depths, config.depth_mode)
         if self._auto_alpha is None:
-            norm_c = float(np.linalg.norm(e_c))
-            self._auto_alpha = float(np.linalg.norm(e_s)) / norm_c if norm_c > DEGENERATE_NORM else 1.0
+            norm_c = math.sqrt(norm2_c)
+            self._auto_alpha = math.sqrt(norm2_s) / norm_c if norm_c > DEGENERATE_NORM else 1.0
         if self._problem is None:
             self._problem = SocoProblem(len(features), self._free, self._v_lower, self._v_upper,
                                         config.image_bounds)
-        v_free, iterations = self._problem.solve(e_c, e_s, G, L, s, config.dt,
+        degenerate = (norm2_c <= DEGENERATE_NORM ** 2, norm2_s <= DEGENERATE_NORM ** 2)
+        v_free, iterations = self._problem.solve(e_c, e_s, G, L, s, math.sqrt(sigma2), degenerate, config.dt,
                                                  config.error_reduction_rate, w, self.alpha)
-        twist = np.zeros(6)
-        twist[self._free] = v_free
+        if len(v_free) == 6:
+            return v_free, iterations
+        twist = [0.0] * 6
+        for j, v in zip(self._free.tolist(), v_free):
+            twist[j] = v
         return twist, iterations

@@ -53,28 +53,33 @@ def baseline(image: np.ndarray):
     return [(m['m10'] / m['m00'], m['m01'] / m['m00']) for m in moments if m['m00'] > 0]
 
 
-def timed(call, *args) -> float:
+def timed(call, image: np.ndarray, *args) -> tuple:
+    """(milliseconds, result) of call(copy of image, *args): every timed call starts from a frame
+    freshly copied into memory (as a ROS node's from its message), so none finds it left in the cache
+    by the call before."""
+    image = image.copy()
     start = time.perf_counter()
-    call(*args)
-    return (time.perf_counter() - start) * 1e3
+    result = call(image, *args)
+    return (time.perf_counter() - start) * 1e3, result
 
 
 def speed(camera: PinholeCamera, target: DotTarget, frames: int) -> dict:
-    rendered = [render_target(camera, target, T, OPTIONS) for T in sequence(frames)]
+    poses = list(sequence(frames))
+    rendered = [render_target(camera, target, T, OPTIONS) for T in poses]
     fresh, tracker = DotTracker(target, camera), DotTracker(target, camera)
     times = {'baseline': [], 'full': [], 'tracking': [], 'render': []}
     failures = 0
-    for frame, T in zip(rendered, sequence(frames)):
-        times['baseline'].append(timed(baseline, frame.image))
+    for frame, T in zip(rendered, poses):
+        times['baseline'].append(timed(baseline, frame.image)[0])
         fresh.reset()
-        start = time.perf_counter()
-        full = fresh.process(frame.image)
-        times['full'].append((time.perf_counter() - start) * 1e3)
-        start = time.perf_counter()
-        tracked = tracker.process(frame.image)
-        times['tracking'].append((time.perf_counter() - start) * 1e3)
+        elapsed, full = timed(fresh.process, frame.image)
+        times['full'].append(elapsed)
+        elapsed, tracked = timed(tracker.process, frame.image)
+        times['tracking'].append(elapsed)
         failures += (full.status != 'ok') + (tracked.status != 'ok')
-        times['render'].append(timed(render_target, camera, target, T, OPTIONS))
+        start = time.perf_counter()
+        render_target(camera, target, T, OPTIONS)
+        times['render'].append((time.perf_counter() - start) * 1e3)
     stats = {name: (float(np.median(v)), float(np.percentile(v, 99))) for name, v in times.items()}
     stats['failures'] = failures
     return stats

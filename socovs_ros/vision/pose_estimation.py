@@ -3,8 +3,10 @@
 Methods: 'auto' (IPPE if the target is planar, else SQPnP), 'ippe', 'homography' (decomposition of
 the plane-to-image homography, as the paper's PBVS does), 'sqpnp', 'iterative' (Levenberg-Marquardt
 from the previous pose, or from SQPnP without one). Every method but 'homography' ends with a
-Gauss-Newton refinement of the chosen solution's reprojection error.
+Levenberg-Marquardt refinement of the chosen solution's reprojection error (`_refine`, on
+cv2.projectPoints: cheaper than cv2.solvePnPRefineLM, which costs about 80 µs whatever the start).
 """
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -19,13 +21,10 @@ POSE_METHODS = ('auto', 'ippe', 'homography', 'sqpnp', 'iterative')
 #: IPPE's two solutions count as equally good (then continuity decides) when the second one's RMS
 #: reprojection error is below 2 × the first one's + this many pixels.
 IPPE_AMBIGUITY_PX = 0.1
-#: Pose refinement (Gauss-Newton) stops when a step moves no image point by more than this (pixels) ...
+#: Pose refinement stops after a step that moves the image points by less than this (RMS, pixels) ...
 REFINE_STEP_PX = 0.01
-#: ... or after this many steps.
+#: ... or after this many tries.
 MAX_REFINE_STEPS = 10
-#: ε_ijk laid out so that (X @ _LEVI_CIVITA).reshape(n, 3, 3) is -[X]x, the derivative of ω × X by ω.
-_LEVI_CIVITA = np.array([[[0, 0, 0], [0, 0, 1], [0, -1, 0]], [[0, 0, -1], [0, 0, 0], [1, 0, 0]],
-                         [[0, 1, 0], [-1, 0, 0], [0, 0, 0]]], dtype=float).transpose(2, 0, 1).reshape(3, 9)
 
 
 @dataclass
@@ -95,38 +94,43 @@ def _candidates(model, image, camera, method, previous):
     return [transform(cv2.Rodrigues(r)[0], t.reshape(3)) for r, t in zip(rvecs, tvecs)] if ok else []
 
 
-def _refine(T: np.ndarray, model, image, camera) -> np.ndarray:
-    """Gauss-Newton on the reprojection error from T: rotation increment ω (R <- exp(ω) R) and t.
+def _refine(T: np.ndarray, model, image, camera):
+    """Levenberg-Marquardt on the reprojection error from T: (pose, depths, RMS error px).
 
-    Stops after the first step that moves the image points by less than REFINE_STEP_PX RMS (the
-    next one would move them by about its square over their spread), after MAX_REFINE_STEPS, or before
-    a step from a pose with a point behind the camera or with a singular Jacobian.
+    Steps of (rvec, tvec) from the Gauss-Newton normal equations (cv2.projectPoints gives the
+    residual and its Jacobian in one call), damped by λ diag(JᵀJ): λ starts at 0 and grows tenfold
+    whenever a step would not lower the error (the step is then not taken). Stops after a step that
+    moves the image points by less than REFINE_STEP_PX RMS (the next would move them by about its
+    square over their spread), or after MAX_REFINE_STEPS tries.
     """
-    R, t = T[:3, :3], T[:3, 3]
-    n = len(model)
-    focal = np.array([[camera.fx], [camera.fy]])
-    observed = (image - (camera.cx, camera.cy)).T / focal          # (2, n) normalised
-    d_xy = np.zeros((n, 2, 3))
+    K, n = camera.matrix, len(model)
+    rvec, tvec = cv2.Rodrigues(T[:3, :3])[0][:, 0], T[:3, 3].copy()
+    observed = image.ravel()                                   # u0, v0, u1, v1, ...
+    projected, jacobian = cv2.projectPoints(model, rvec, tvec, K, None)
+    residual = projected.ravel() - observed
+    cost, damping, normal = float(residual @ residual), 0.0, None
     for _ in range(MAX_REFINE_STEPS):
-        X = model @ R.T                       # the rotated model: p = X + t in the camera frame
-        p = X + t
-        if p[:, 2].min() <= 0:
-            break
-        xy = p[:, :2] / p[:, 2:]
-        # d(xy)/dp = [I, -xy] / z and dp/d(ω, t) = [-[X]x, I]: one 2x6 block per point
-        d_xy[:, 0, 0] = d_xy[:, 1, 1] = 1.0 / p[:, 2]
-        d_xy[:, :, 2] = -xy * d_xy[:, :1, 0]
-        J = np.concatenate((d_xy @ (X @ _LEVI_CIVITA).reshape(n, 3, 3), d_xy), axis=2) * focal
-        J = J.transpose(1, 0, 2).reshape(2 * n, 6)          # rows: u of every point, then v
-        gradient = J.T @ ((xy.T - observed) * focal).ravel()
-        solved, step = cv2.solve(J.T @ J, -gradient[:, None], flags=cv2.DECOMP_CHOLESKY)
+        if normal is None:
+            J = jacobian[:, :6]                                # d(residual)/d(rvec, tvec)
+            normal, gradient = J.T @ J, J.T @ residual
+        damped = normal + damping * np.diag(normal.diagonal()) if damping else normal
+        solved, step = cv2.solve(damped, -gradient[:, None], flags=cv2.DECOMP_CHOLESKY)
         if not solved:
             break
         step = step[:, 0]
-        R, t = cv2.Rodrigues(step[:3])[0] @ R, t + step[3:]
-        if -(step @ gradient) < n * REFINE_STEP_PX ** 2:        # |J step|² = -step·gradient
+        candidate_r, candidate_t = rvec + step[:3], tvec + step[3:]
+        projected, candidate_jacobian = cv2.projectPoints(model, candidate_r, candidate_t, K, None)
+        candidate = projected.ravel() - observed
+        candidate_cost = float(candidate @ candidate)
+        if candidate_cost > cost:
+            damping = max(10.0 * damping, 1e-3)
+            continue
+        rvec, tvec, residual, cost = candidate_r, candidate_t, candidate, candidate_cost
+        jacobian, damping, normal = candidate_jacobian, 0.1 * damping, None
+        if -(step @ gradient) < n * REFINE_STEP_PX ** 2:      # |J step|² when undamped
             break
-    return transform(R, t)
+    R = cv2.Rodrigues(rvec)[0]
+    return transform(R, tvec), model @ R[2] + tvec[2], math.sqrt(cost / n)
 
 
 def _inputs(points_px, target_points):
@@ -171,15 +175,14 @@ def estimate_pose(points_px: np.ndarray, target_points: np.ndarray, camera: Pinh
         change = [np.linalg.norm(theta_u(previous[:3, :3].T @ T[:3, :3])) for T in (best, second)]
         best = best if change[0] <= change[1] else second
     if refine and method != 'homography':
-        best = _refine(best, model, image, camera)
+        return PoseEstimate(*_refine(best, model, image, camera))
     return PoseEstimate(best, *_evaluate(best, model, image, camera))
 
 
 def refine_pose(points_px: np.ndarray, target_points: np.ndarray, camera: PinholeCamera,
                 T_camera_target: np.ndarray) -> Optional[PoseEstimate]:
-    """Gauss-Newton refinement (`_refine`) of a pose for new image points; None if they are unusable."""
+    """Levenberg-Marquardt refinement (`_refine`) of a pose for new image points; None if unusable."""
     image, model, usable = _inputs(points_px, target_points)
     if not usable:
         return None
-    best = _refine(T_camera_target, model, image, camera)
-    return PoseEstimate(best, *_evaluate(best, model, image, camera))
+    return PoseEstimate(*_refine(T_camera_target, model, image, camera))

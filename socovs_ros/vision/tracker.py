@@ -1,19 +1,22 @@
 """Dot tracker: detect the target's dots, measure their centres, order them, track them, estimate the pose.
 
 One frame (`DotTracker.process`):
-1. check the image (type, size, encoding, exposure) -> 'bad_image' with a reason;
+1. check the image (type, size, encoding; exposure: all black, saturated, flat) -> 'bad_image' with a
+   reason; when tracking, the exposure is checked only if the whole frame has to be searched;
 2. find the dots: when tracking, each one in a search window around its predicted position
-   (constant velocity in the image); else, and when a window misses a dot that should be in the
-   image, in the whole frame: adaptive threshold (local mean, for uneven lighting), external
-   contours kept by area, circularity (area over that of the ellipse of equal second moments: 1 for
-   any ellipse), convexity and axis ratio; blobs touching the image border (clipped) are rejected;
+   (constant velocity in the image), reading only the windows' pixels; else, and when a window
+   misses a dot that should be in the image, in the whole frame: adaptive threshold (local mean, for
+   uneven lighting), external contours kept by area, circularity (area over that of the ellipse of
+   equal second moments: 1 for any ellipse), convexity and axis ratio; blobs touching the image
+   border (clipped) are rejected;
 3. measure each dot's centroid on the background-subtracted patch: coverage c = (I - bg)/(fg - bg)
    over a disc around the dot, bg a plane fitted to the ring outside it and fg one fitted to the
    dot's interior, so lighting gradients do not bias it; undistort it (cv2.undistortPoints, P = K);
 4. order the dots like the target model: by the prediction (previous frame or pose hint) when there
    is one, else by size (dots of distinct diameters), checked against the pose's predicted sizes;
-5. estimate the pose (`pose_estimation.estimate_pose`) and remove the perspective bias of each
-   centroid (the centre of a circle's image ellipse is not the image of the circle's centre).
+5. estimate the pose and remove the perspective bias of each centroid (the centre of a circle's image
+   ellipse is not the image of the circle's centre): when tracking, the bias at the last pose, then
+   a Levenberg-Marquardt refinement from it (`refine_pose`); else `pose_estimation.estimate_pose`.
 A dot that is not found is reported lost (NaN), never replaced by a guess.
 """
 import math
@@ -148,27 +151,36 @@ class DotTracker:
             return self._result('bad_image', reason, start)
         n = len(self.target.points)
         start_pose = None
-        if pose_hint is not None:
-            blobs, reason = self._order_by_prior(self._detect(gray)[0],
-                                                 self.project(np.asarray(pose_hint, dtype=float)))
-        elif self._last_px is not None:
+        if pose_hint is None and self._last_px is not None:
+            # tracking: only the windows are read; their contrast test stands in for the exposure checks
+            # until the whole frame has to be searched
             predicted = self._predict()
             blobs, reason = self._track_dots(gray, predicted), ''
             missed = [b is None for b in blobs]
             if any(missed) and (np.array(missed) & self._inside(predicted)).any():
+                reason = self._check_exposure(gray)
+                if reason:
+                    return self._result('bad_image', reason, start)
                 blobs, reason = self._order_by_prior(self._detect(gray)[0], predicted)
         else:
+            reason = self._check_exposure(gray)
+            if reason:
+                return self._result('bad_image', reason, start)
             candidates, clutter = self._detect(gray)
-            if clutter or not candidates:
+            if pose_hint is not None:
+                hint = np.asarray(pose_hint, dtype=float)
+                blobs, reason = self._order_by_prior(candidates, self.project(hint))
+            elif clutter or not candidates:
                 return self._result('lost', clutter or 'no dot found', start)
-            if len(candidates) != n:
+            elif len(candidates) != n:
                 status = 'lost' if len(candidates) < n else 'ambiguous'
                 return self._result(status, f'found {len(candidates)} dot-like blobs for {n} target dots '
                                     'and no prior to tell which is which', start)
-            if not self.target.distinct_sizes:
+            elif not self.target.distinct_sizes:
                 return self._result('ambiguous', 'the dots have identical sizes: their order needs a '
                                     'previous frame or a pose hint', start)
-            blobs, start_pose, reason = self._order_by_size(candidates)
+            else:
+                blobs, start_pose, reason = self._order_by_size(candidates)
         if blobs is None:
             self.reset()
             return self._result('ambiguous', reason, start)
@@ -214,7 +226,7 @@ class DotTracker:
 
     # ------------------------------------------------------------------ image checks
     def _check_image(self, image, encoding: str):
-        """The image as one uint8 channel, or (None, reason)."""
+        """The image as one uint8 channel, or (None, reason): its type, encoding and size."""
         if encoding not in IMAGE_ENCODINGS:
             return None, f'unsupported encoding {encoding!r} (expected {", ".join(IMAGE_ENCODINGS)})'
         if not isinstance(image, np.ndarray):
@@ -234,17 +246,21 @@ class DotTracker:
             gray = image.reshape(height, width)
         else:
             gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if encoding == 'bgr8' else cv2.COLOR_RGB2GRAY)
+        return np.ascontiguousarray(gray), ''
+
+    def _check_exposure(self, gray: np.ndarray) -> str:
+        """Why the image cannot show the dots (all black, saturated, no contrast), or ''."""
         sample = gray[::4, ::4]
         low, high = cv2.minMaxLoc(sample)[:2]
         if high <= 10:
-            return None, 'image is all black'
+            return 'image is all black'
         if high == 255:
             saturated = np.count_nonzero(sample == 255) / sample.size
             if saturated > self.options.max_saturated_fraction:
-                return None, f'image is saturated ({100 * saturated:.0f}% of the pixels at 255)'
+                return f'image is saturated ({100 * saturated:.0f}% of the pixels at 255)'
         if high - low < self.options.min_contrast:
-            return None, 'image has no contrast'
-        return np.ascontiguousarray(gray), ''
+            return 'image has no contrast'
+        return ''
 
     # ------------------------------------------------------------------ detection and measurement
     def _detect(self, gray: np.ndarray):
@@ -311,23 +327,28 @@ class DotTracker:
             if x < reach or y < reach or x + reach > width - 1 or y + reach > height - 1:
                 return None       # the dot may be clipped by the image border
             r_weight = math.ceil(a + margin + o.edge_px)
-            stencil = self._stencil(r_weight, max(int(b - margin - 1.5), 1), r_weight + o.ring_px)
+            stencil = self._stencil(r_weight, max(int(b - margin - 1.5), 1), r_weight + o.ring_px, width)
             R, cx, cy = stencil.R, round(x), round(y)
+            values = gray.ravel().take(stencil.offsets + (cy * width + cx), mode='clip').astype(np.float32)
+            n, n_inner = stencil.n_weight, stencil.n_inner
             if exclude is None and R <= cx < width - R and R <= cy < height - R:
-                values = gray[cy - R:cy + R + 1, cx - R:cx + R + 1].astype(np.float64).ravel()
-                fit, moments = stencil.fit, stencil.moments
+                background = stencil.background_fit @ values[n:]      # planes a + b·u + c·v
+                contrast = stencil.foreground_fit @ values[:n_inner] - background
+                weight = None
             else:
-                values, fit, moments = self._partial_stencil(gray, stencil, cx, cy, exclude)
-                if values is None:
+                background, contrast, weight = self._partial_fit(stencil, values, cx, cy, exclude)
+                if background is None:
                     return None
-            planes = (fit @ values).reshape(2, 3)      # background and foreground planes a + b·u + c·v
-            planes[1] -= planes[0]                     # foreground - background: the contrast
-            if sign * planes[1, 0] < o.min_contrast:   # at the stencil's centre
+            if sign * contrast[0] < o.min_contrast:   # at the stencil's centre
                 return None
-            background, contrast = planes @ stencil.design
-            values -= background
-            values /= contrast                         # the coverage
-            m00, m10, m01, m20, m11, m02 = (moments @ values).tolist()
+            design = stencil.moments[:3]              # 1, u, v over the weight disc
+            coverage = values[:n]
+            coverage -= background @ design
+            coverage /= contrast @ design
+            if weight is not None:
+                coverage *= weight
+            moments = stencil.moments
+            m00, m10, m01, m20, m11, m02 = (moments @ coverage).tolist()
             if m00 <= 0:
                 return None
             u, v = m10 / m00, m01 / m00
@@ -345,39 +366,37 @@ class DotTracker:
             a, b, margin = max(a, semi_axes[0]), max(b, semi_axes[1]), shift
         return None
 
-    def _stencil(self, r_weight: int, r_inner: int, R: int) -> '_Stencil':
-        """The measurement stencil of these radii; cached (the last 32 used)."""
-        key = (r_weight, r_inner, R)
-        stencil = self._stencils.pop(key, None) or _Stencil.of(r_weight, r_inner, R)
+    def _stencil(self, r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
+        """The measurement stencil of these radii in images of this width; cached (the last 32 used)."""
+        key = (r_weight, r_inner, R, width)
+        stencil = self._stencils.pop(key, None) or _Stencil.of(r_weight, r_inner, R, width)
         self._stencils[key] = stencil
         if len(self._stencils) > 32:
             del self._stencils[next(iter(self._stencils))]
         return stencil
 
-    def _partial_stencil(self, gray: np.ndarray, stencil: '_Stencil', cx: int, cy: int,
-                         exclude: Optional[np.ndarray]):
-        """(values, fit, moments) of a stencil cut by the image border or with `exclude`d blobs
-        (dilated by edge_px) near its ring: the planes fitted to the usable pixels only, the moments
-        over the usable part of the weight disc; (None, None, None) when too few pixels are left."""
-        R, (height, width) = stencil.R, gray.shape
-        x0, y0, x1, y1 = max(cx - R, 0), max(cy - R, 0), min(cx + R + 1, width), min(cy + R + 1, height)
-        cut = (slice(y0 - cy + R, y1 - cy + R), slice(x0 - cx + R, x1 - cx + R))
-        values, usable = np.zeros((2 * R + 1, 2 * R + 1)), np.zeros((2 * R + 1, 2 * R + 1), dtype=bool)
-        values[cut], usable[cut] = gray[y0:y1, x0:x1], True
-        values, usable = values.ravel(), usable.ravel()
-        ring = stencil.ring & usable
+    def _partial_fit(self, stencil: '_Stencil', values: np.ndarray, cx: int, cy: int,
+                     exclude: Optional[np.ndarray]):
+        """(background plane, contrast plane, weight over the weight disc) of a stencil cut by the
+        image border or with `exclude`d blobs (dilated by edge_px) near its ring, from its usable
+        pixels only; (None, None, None) when too few are left."""
+        height, width = self.camera.height, self.camera.width
+        x, y = stencil.u + cx, stencil.v + cy
+        usable = (x >= 0) & (y >= 0) & (x < width) & (y < height)
+        n, n_inner = stencil.n_weight, stencil.n_inner
         if exclude is not None:
-            clear = np.zeros_like(usable)
-            clear.reshape(2 * R + 1, 2 * R + 1)[cut] = cv2.dilate(exclude[y0:y1, x0:x1], self._kernel) == 0
-            ring &= clear
-        fit = np.zeros_like(stencil.fit)
-        for rows, pixels, planar in ((slice(0, 3), ring, True),
-                                     (slice(3, 6), stencil.inner & usable, stencil.inner_planar)):
-            part = _plane_fit(stencil.design[1, pixels], stencil.design[2, pixels], planar)
-            if part is None:
-                return None, None, None
-            fit[rows, pixels] = part
-        return values, fit, stencil.moments * usable
+            R = stencil.R
+            x0, y0 = max(cx - R, 0), max(cy - R, 0)
+            clear = cv2.dilate(exclude[y0:cy + R + 1, x0:cx + R + 1], self._kernel) == 0
+            ring = np.flatnonzero(usable[n:]) + n
+            usable[ring] = clear[y[ring] - y0, x[ring] - x0]
+        ring, inner = np.flatnonzero(usable[n:]) + n, np.flatnonzero(usable[:n_inner])
+        background_fit = _plane_fit(stencil.u[ring], stencil.v[ring])
+        foreground_fit = _plane_fit(stencil.u[inner], stencil.v[inner], stencil.inner_planar)
+        if background_fit is None or foreground_fit is None:
+            return None, None, None
+        background = background_fit @ values[ring]
+        return background, foreground_fit @ values[inner] - background, usable[:n].astype(np.float32)
 
     def _track_dots(self, gray: np.ndarray, predicted: np.ndarray) -> list:
         """Each dot measured around its predicted position (its search window); None when it is not
@@ -569,43 +588,51 @@ class DotTracker:
 
 @dataclass(frozen=True)
 class _Stencil:
-    """Masks and matrices of a dot's measurement on the (2R+1)² square patch around an integer
-    centre, pixels row-major: the weight disc (radius r_weight), the inner disc (radius r_inner:
-    the foreground plane) and the ring r_weight + 1 < r <= R (the background plane)."""
+    """The pixels of a dot's measurement around an integer centre: the weight disc (radius
+    r_weight) with the inner disc (radius r_inner: the foreground plane) first, then the ring
+    r_weight + 1 < r <= R (the background plane); float32 matrices (a few tens of kB, cache-sized)."""
 
     R: int
-    inner_planar: bool    # the foreground is a plane (else a constant): r_inner >= MIN_PLANE_RADIUS_PX
-    inner: np.ndarray     # (S,) bool
-    ring: np.ndarray      # (S,) bool
-    design: np.ndarray    # (3, S): 1, u, v (offsets from the centre)
-    fit: np.ndarray       # (6, S): fit @ values = background plane (a, b, c), foreground plane (a, b, c)
-    moments: np.ndarray   # (6, S): 1, u, v, u², uv, v² on the weight disc, 0 elsewhere
+    inner_planar: bool          # the foreground is a plane (else a constant): r_inner >= MIN_PLANE_RADIUS_PX
+    n_inner: int
+    n_weight: int
+    u: np.ndarray               # (N,) column offsets from the centre
+    v: np.ndarray               # (N,) row offsets
+    offsets: np.ndarray         # (N,) flat offsets in a row-major image of the stencil's width
+    background_fit: np.ndarray  # (3, N - n_weight): @ ring values = background plane (a, b, c)
+    foreground_fit: np.ndarray  # (3, n_inner): @ inner values = foreground plane (a, b, c)
+    moments: np.ndarray         # (6, n_weight): 1, u, v, u², uv, v² over the weight disc
 
     @staticmethod
-    def of(r_weight: int, r_inner: int, R: int) -> '_Stencil':
-        v, u = np.mgrid[-R:R + 1, -R:R + 1].reshape(2, -1).astype(np.float64)
+    def of(r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
+        side = np.arange(-R, R + 1)
+        u, v = np.tile(side, 2 * R + 1), np.repeat(side, 2 * R + 1)
         r2 = u * u + v * v
-        inner, ring = r2 <= r_inner ** 2, (r2 > (r_weight + 1) ** 2) & (r2 <= R ** 2)
+        inner, weight = r2 <= r_inner ** 2, r2 <= r_weight ** 2
+        ring = (r2 > (r_weight + 1) ** 2) & (r2 <= R ** 2)
+        order = np.concatenate((np.flatnonzero(inner), np.flatnonzero(weight & ~inner), np.flatnonzero(ring)))
+        u, v = u[order], v[order]
+        n_inner, n_weight = int(inner.sum()), int(weight.sum())
         inner_planar = r_inner >= MIN_PLANE_RADIUS_PX
-        fit = np.zeros((6, len(u)))
-        fit[:3, ring] = _plane_fit(u[ring], v[ring])
-        fit[3:, inner] = _plane_fit(u[inner], v[inner], inner_planar)
-        moments = np.stack((np.ones_like(u), u, v, u * u, u * v, v * v)) * (r2 <= r_weight ** 2)
-        return _Stencil(R, inner_planar, inner, ring, np.stack((np.ones_like(u), u, v)), fit, moments)
+        uw, vw = u[:n_weight].astype(np.float32), v[:n_weight].astype(np.float32)
+        moments = np.stack((np.ones_like(uw), uw, vw, uw * uw, uw * vw, vw * vw))
+        return _Stencil(R, inner_planar, n_inner, n_weight, u, v, (v * width + u).astype(np.intp),
+                        _plane_fit(u[n_weight:], v[n_weight:]),
+                        _plane_fit(u[:n_inner], v[:n_inner], inner_planar), moments)
 
 
 def _plane_fit(u: np.ndarray, v: np.ndarray, planar: bool = True) -> Optional[np.ndarray]:
-    """(3, N) matrix F such that F @ values is the least-squares plane (a, b, c), a + b·u + c·v, through
-    the values at pixels (u, v); a constant (their mean) when not planar or the pixels lie on a line;
-    None for fewer than 3 pixels."""
+    """(3, N) float32 matrix F such that F @ values is the least-squares plane (a, b, c), a + b·u + c·v,
+    through the values at pixels (u, v); a constant (their mean) when not planar or the pixels lie on
+    a line; None for fewer than 3 pixels."""
     n = len(u)
     if n < 3:
         return None
-    design = np.column_stack((np.ones(n), u, v))
-    normal = design.T @ design
+    design = np.stack((np.ones(n), u, v))
+    normal = design @ design.T
     if planar and np.linalg.det(normal) > 1e-9 * n * normal[1, 1] * normal[2, 2]:
-        return np.linalg.solve(normal, design.T)
-    return np.vstack((np.full(n, 1.0 / n), np.zeros((2, n))))
+        return (np.linalg.inv(normal) @ design).astype(np.float32)
+    return np.concatenate((np.full((1, n), 1.0 / n), np.zeros((2, n)))).astype(np.float32)
 
 
 def _is_integer(value) -> bool:

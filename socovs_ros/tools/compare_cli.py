@@ -19,7 +19,8 @@ from socovs_ros.core.pose import invert_transform, rotation_z, transform, transf
     xyz_rpy_deg_from_transform
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.core.servo import METHODS
-from socovs_ros.tools.sim_cli import OneLineParser, simulate
+from socovs_ros.tools.cli import OneLineParser
+from socovs_ros.tools.sim_cli import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE_NAMES = ('case1_general', 'case2_rot90_border', 'case3_rot180', 'case4_rot180_border',

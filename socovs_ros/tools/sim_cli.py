@@ -6,7 +6,6 @@ Exit status: 0 when the run converged, 1 when it ended otherwise (max_steps, fea
     socovs-sim config/cases/case3_rot180.yaml --method ibvs --set controller.gain=0.2 \
         --json out.json --plot out/
 """
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -15,14 +14,8 @@ from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.scenario import Scenario, load_scenario
 from socovs_ros.core.servo import METHODS
 from socovs_ros.core.simulator import SimulationResult, run_scenario
+from socovs_ros.tools.cli import OneLineParser
 from socovs_ros.vision.pose_estimation import estimate_pose
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse that reports a bad argument in one line (exit 2) instead of usage + message."""
-
-    def error(self, message):
-        self.exit(2, f'{self.prog}: error: {message}\n')
 
 
 def simulate(scenario: Scenario, method=None, progress=None) -> SimulationResult:

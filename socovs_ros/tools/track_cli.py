@@ -15,7 +15,7 @@ import numpy as np
 
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import invert_transform, xyz_rpy_deg_from_transform
-from socovs_ros.tools.sim_cli import OneLineParser
+from socovs_ros.tools.cli import OneLineParser
 from socovs_ros.vision.camera_info import load_camera_info
 from socovs_ros.vision.pose_estimation import POSE_METHODS
 from socovs_ros.vision.target import load_target

@@ -91,7 +91,11 @@ def _candidates(model, image, camera, method, previous):
         ok, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, K, None, flags=flag)
     except cv2.error:
         return []
-    return [transform(cv2.Rodrigues(r)[0], t.reshape(3)) for r, t in zip(rvecs, tvecs)] if ok else []
+    poses = [transform(cv2.Rodrigues(r)[0], t.reshape(3)) for r, t in zip(rvecs, tvecs)
+             if np.isfinite(r).all() and np.isfinite(t).all()] if ok else []
+    if not poses and method == 'ippe':      # IPPE gives NaN for exactly fronto-parallel views
+        return _candidates(model, image, camera, 'sqpnp', previous)
+    return poses
 
 
 def _refine(T: np.ndarray, model, image, camera):

@@ -20,6 +20,7 @@ One frame (`DotTracker.process`):
 A dot that is not found is reported lost (NaN), never replaced by a guess.
 """
 import math
+import statistics
 import time
 from dataclasses import dataclass, fields, replace
 from itertools import permutations
@@ -275,15 +276,17 @@ class DotTracker:
         shapes = [shape for shape in map(self._dot_shape, contours) if shape is not None]
         if len(shapes) > o.max_candidates:
             return [], f'more than {o.max_candidates} dot-like blobs: cluttered or noisy image'
-        blobs = []
-        for i, (centre, a, b) in enumerate(shapes):
-            reach = a + o.edge_px + o.ring_px + 2
-            crowded = any(np.abs(other[0] - centre).max() < reach + other[1]
-                          for j, other in enumerate(shapes) if j != i)
-            blob = self._measure(gray, centre, a, b, 1.0, binary if crowded else None)
-            if blob is not None:
-                blobs.append(blob)
-        return blobs, ''
+        if not shapes:
+            return [], ''
+        # a blob is crowded when another one's bounding square comes within reach of its measurement
+        centres = np.array([centre for centre, _, _ in shapes])
+        major = np.array([a for _, a, _ in shapes])
+        apart = np.abs(centres[:, None, :] - centres[None, :, :]).max(axis=2)
+        np.fill_diagonal(apart, np.inf)
+        crowded = (apart < (major + o.edge_px + o.ring_px + 2)[:, None] + major[None, :]).any(axis=1)
+        blobs = [self._measure(gray, centre, a, b, 1.0, binary if crowd else None)
+                 for (centre, a, b), crowd in zip(shapes, crowded)]
+        return [blob for blob in blobs if blob is not None], ''
 
     def _dot_shape(self, contour: np.ndarray):
         """(centre, semi-axes a >= b) of a contour that passes area, axis ratio, circularity and convexity
@@ -330,25 +333,22 @@ class DotTracker:
             stencil = self._stencil(r_weight, max(int(b - margin - 1.5), 1), r_weight + o.ring_px, width)
             R, cx, cy = stencil.R, round(x), round(y)
             values = gray.ravel().take(stencil.offsets + (cy * width + cx), mode='clip').astype(np.float32)
-            n, n_inner = stencil.n_weight, stencil.n_inner
             if exclude is None and R <= cx < width - R and R <= cy < height - R:
-                background = stencil.background_fit @ values[n:]      # planes a + b·u + c·v
-                contrast = stencil.foreground_fit @ values[:n_inner] - background
-                weight = None
+                planes, weight = (stencil.fit @ values[:stencil.n_fit]).reshape(2, 3), None
             else:
-                background, contrast, weight = self._partial_fit(stencil, values, cx, cy, exclude)
-                if background is None:
+                planes, weight = self._partial_fit(stencil, values, cx, cy, exclude)
+                if planes is None:
                     return None
-            if sign * contrast[0] < o.min_contrast:   # at the stencil's centre
+            planes[1] -= planes[0]                    # background and contrast planes, a + b·u + c·v
+            if sign * planes[1, 0] < o.min_contrast:  # at the stencil's centre
                 return None
-            design = stencil.moments[:3]              # 1, u, v over the weight disc
-            coverage = values[:n]
-            coverage -= background @ design
-            coverage /= contrast @ design
+            background, contrast = planes @ stencil.moments[:3]     # over the weight disc
+            coverage = values[stencil.n_ring:]
+            coverage -= background
+            coverage /= contrast
             if weight is not None:
                 coverage *= weight
-            moments = stencil.moments
-            m00, m10, m01, m20, m11, m02 = (moments @ coverage).tolist()
+            m00, m10, m01, m20, m11, m02 = (stencil.moments @ coverage).tolist()
             if m00 <= 0:
                 return None
             u, v = m10 / m00, m01 / m00
@@ -377,26 +377,27 @@ class DotTracker:
 
     def _partial_fit(self, stencil: '_Stencil', values: np.ndarray, cx: int, cy: int,
                      exclude: Optional[np.ndarray]):
-        """(background plane, contrast plane, weight over the weight disc) of a stencil cut by the
-        image border or with `exclude`d blobs (dilated by edge_px) near its ring, from its usable
-        pixels only; (None, None, None) when too few are left."""
+        """(background and foreground planes (2, 3), weight over the weight disc) of a stencil cut by
+        the image border or with `exclude`d blobs (dilated by edge_px) near its ring, from its usable
+        pixels only; (None, None) when too few are left."""
         height, width = self.camera.height, self.camera.width
         x, y = stencil.u + cx, stencil.v + cy
         usable = (x >= 0) & (y >= 0) & (x < width) & (y < height)
-        n, n_inner = stencil.n_weight, stencil.n_inner
+        n_ring, n_inner = stencil.n_ring, stencil.n_inner
         if exclude is not None:
             R = stencil.R
             x0, y0 = max(cx - R, 0), max(cy - R, 0)
             clear = cv2.dilate(exclude[y0:cy + R + 1, x0:cx + R + 1], self._kernel) == 0
-            ring = np.flatnonzero(usable[n:]) + n
+            ring = np.flatnonzero(usable[:n_ring])
             usable[ring] = clear[y[ring] - y0, x[ring] - x0]
-        ring, inner = np.flatnonzero(usable[n:]) + n, np.flatnonzero(usable[:n_inner])
+        ring = np.flatnonzero(usable[:n_ring])
+        inner = np.flatnonzero(usable[n_ring:n_ring + n_inner]) + n_ring
         background_fit = _plane_fit(stencil.u[ring], stencil.v[ring])
         foreground_fit = _plane_fit(stencil.u[inner], stencil.v[inner], stencil.inner_planar)
         if background_fit is None or foreground_fit is None:
-            return None, None, None
-        background = background_fit @ values[ring]
-        return background, foreground_fit @ values[inner] - background, usable[:n].astype(np.float32)
+            return None, None
+        planes = np.stack((background_fit @ values[ring], foreground_fit @ values[inner]))
+        return planes, usable[n_ring:].astype(np.float32)
 
     def _track_dots(self, gray: np.ndarray, predicted: np.ndarray) -> list:
         """Each dot measured around its predicted position (its search window); None when it is not
@@ -469,7 +470,7 @@ class DotTracker:
             return None
         # relative sizes only: a common scale (blur, threshold, focal length errors) cancels
         mismatch = np.log(np.array([b.area for b in blobs]) * jacobian_det / predicted)
-        mismatch -= np.median(mismatch)
+        mismatch -= statistics.median(mismatch.tolist())
         return pose.T_camera_target if np.all(np.abs(mismatch) < self._size_tolerance()) else None
 
     def _predicted_areas(self, points: np.ndarray, T_camera_target: np.ndarray) -> Optional[np.ndarray]:
@@ -588,20 +589,20 @@ class DotTracker:
 
 @dataclass(frozen=True)
 class _Stencil:
-    """The pixels of a dot's measurement around an integer centre: the weight disc (radius
-    r_weight) with the inner disc (radius r_inner: the foreground plane) first, then the ring
-    r_weight + 1 < r <= R (the background plane); float32 matrices (a few tens of kB, cache-sized)."""
+    """The pixels of a dot's measurement around an integer centre: the ring r_weight + 1 < r <= R
+    (the background plane), then the weight disc (radius r_weight), the inner disc (radius r_inner:
+    the foreground plane) first; float32 matrices (a few tens of kB: they stay in the cache)."""
 
     R: int
-    inner_planar: bool          # the foreground is a plane (else a constant): r_inner >= MIN_PLANE_RADIUS_PX
+    inner_planar: bool    # the foreground is a plane (else a constant): r_inner >= MIN_PLANE_RADIUS_PX
+    n_ring: int
     n_inner: int
-    n_weight: int
-    u: np.ndarray               # (N,) column offsets from the centre
-    v: np.ndarray               # (N,) row offsets
-    offsets: np.ndarray         # (N,) flat offsets in a row-major image of the stencil's width
-    background_fit: np.ndarray  # (3, N - n_weight): @ ring values = background plane (a, b, c)
-    foreground_fit: np.ndarray  # (3, n_inner): @ inner values = foreground plane (a, b, c)
-    moments: np.ndarray         # (6, n_weight): 1, u, v, u², uv, v² over the weight disc
+    n_fit: int            # n_ring + n_inner
+    u: np.ndarray         # (N,) column offsets from the centre
+    v: np.ndarray         # (N,) row offsets
+    offsets: np.ndarray   # (N,) flat offsets in a row-major image of the stencil's width
+    fit: np.ndarray       # (6, n_fit): @ values[:n_fit] = background plane (a, b, c), foreground plane
+    moments: np.ndarray   # (6, N - n_ring): 1, u, v, u², uv, v² over the weight disc
 
     @staticmethod
     def of(r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
@@ -610,15 +611,17 @@ class _Stencil:
         r2 = u * u + v * v
         inner, weight = r2 <= r_inner ** 2, r2 <= r_weight ** 2
         ring = (r2 > (r_weight + 1) ** 2) & (r2 <= R ** 2)
-        order = np.concatenate((np.flatnonzero(inner), np.flatnonzero(weight & ~inner), np.flatnonzero(ring)))
+        order = np.concatenate((np.flatnonzero(ring), np.flatnonzero(inner), np.flatnonzero(weight & ~inner)))
         u, v = u[order], v[order]
-        n_inner, n_weight = int(inner.sum()), int(weight.sum())
+        n_ring, n_inner = int(ring.sum()), int(inner.sum())
         inner_planar = r_inner >= MIN_PLANE_RADIUS_PX
-        uw, vw = u[:n_weight].astype(np.float32), v[:n_weight].astype(np.float32)
+        fit = np.zeros((6, n_ring + n_inner), dtype=np.float32)
+        fit[:3, :n_ring] = _plane_fit(u[:n_ring], v[:n_ring])
+        fit[3:, n_ring:] = _plane_fit(u[n_ring:n_ring + n_inner], v[n_ring:n_ring + n_inner], inner_planar)
+        uw, vw = u[n_ring:].astype(np.float32), v[n_ring:].astype(np.float32)
         moments = np.stack((np.ones_like(uw), uw, vw, uw * uw, uw * vw, vw * vw))
-        return _Stencil(R, inner_planar, n_inner, n_weight, u, v, (v * width + u).astype(np.intp),
-                        _plane_fit(u[n_weight:], v[n_weight:]),
-                        _plane_fit(u[:n_inner], v[:n_inner], inner_planar), moments)
+        return _Stencil(R, inner_planar, n_ring, n_inner, n_ring + n_inner, u, v,
+                        (v * width + u).astype(np.intp), fit, moments)
 
 
 def _plane_fit(u: np.ndarray, v: np.ndarray, planar: bool = True) -> Optional[np.ndarray]:

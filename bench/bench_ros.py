@@ -29,6 +29,7 @@ from socovs_ros.core.controllers import make_controller
 from socovs_ros.core.pose import invert_transform, se3_exp, theta_u, transform, transform_points
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.core.servo import ServoGoal, ServoMeasurement
+from socovs_ros.nodes.conversions import RECORD_QOS
 from socovs_ros.nodes.runtime import config_dir, resolve_case
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.tools.demo import LoopRecorder, NodeProcesses, loop_parameters
@@ -67,8 +68,8 @@ def raw_cost_ms(frames: int = 300) -> np.ndarray:
     desired = scenario.desired_pose
     in_camera = transform_points(invert_transform(desired), points)
     controller = make_controller(scenario.controller.replace(dt=1 / 30), scenario.controller_camera)
-    controller.set_goal(ServoGoal(scenario.controller_camera.project(in_camera, distort=False), in_camera[:, 2],
-                                  desired))
+    goal_px = scenario.controller_camera.project(in_camera, distort=False)
+    controller.set_goal(ServoGoal(goal_px, in_camera[:, 2], desired))
     costs = []
     relative = invert_transform(scenario.initial_pose) @ desired
     tu = theta_u(relative[:3, :3])
@@ -83,7 +84,7 @@ def raw_cost_ms(frames: int = 300) -> np.ndarray:
             raise RuntimeError(f'raw cost: the tracker lost the target at frame {k}: {result.reason}')
         pose = result.pose.T_camera_target
         depths = transform_points(pose, points)[:, 2]
-        out = controller.compute(ServoMeasurement(result.points_px, depths, invert_transform(pose)))
+        controller.compute(ServoMeasurement(result.points_px, depths, invert_transform(pose)))
         costs.append((time.perf_counter() - start) * 1e3)
     return np.array(costs)
 
@@ -98,13 +99,15 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
     parameters['mock_camera_robot'].update({'fps': float(fps), 'noise_sigma': NOISE_SIGMA})
     processes = NodeProcesses(config_dir() / 'mock_demo.yaml', parameters)
     recorder = LoopRecorder(processes.domain_id)
-    tracked = []
+    tracked = {}      # image stamp text -> (tracker receive time s, tracking ms)
     from diagnostic_msgs.msg import DiagnosticStatus
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    recorder.node.create_subscription(
-        DiagnosticStatus, 'feature_tracker/status',
-        lambda m: tracked.append(float(next(kv.value for kv in m.values if kv.key == 'stamp'))),
-        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+
+    def on_tracker_status(msg):
+        values = {kv.key: kv.value for kv in msg.values}
+        tracked[values['stamp']] = (float(values['received']), float(values['time_ms']))
+
+    recorder.node.create_subscription(DiagnosticStatus, 'feature_tracker/status', on_tracker_status,
+                                      RECORD_QOS)
     memory = {name: [] for name in processes.nodes}
     try:
         processes.start()
@@ -128,20 +131,24 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
     finally:
         processes.stop()
         recorder.close()
-    statuses = [v for _, state, v in recorder.statuses[statuses_before:] if state == 'servoing']
-    answered = {}
-    for v in statuses:
-        features_stamp, twist_stamp = float(v['features_stamp']), float(v['twist_stamp'])
-        if np.isfinite(features_stamp) and features_stamp not in answered:
-            answered[features_stamp] = twist_stamp - features_stamp
-    images = [t for t, _ in recorder.poses[poses_before:] if start <= t <= end - 0.5]
-    latency = np.array([answered[t] for t in answered if start <= t <= end - 0.5]) * 1e3
-    tracked_set = set(np.round(tracked, 6))
-    answered_set = set(np.round(list(answered), 6))
+    answered = {}     # image stamp text -> (controller receive time s, twist stamp s), the first twist
+    for _, state, v in recorder.statuses[statuses_before:]:
+        if state == 'servoing' and v['features_stamp'] not in answered:
+            answered[v['features_stamp']] = (float(v['features_received']), float(v['twist_stamp']))
+    # images stamped inside the window, as text exactly as the nodes write them
+    images = [f'{t:.9f}' for t, _ in recorder.poses[poses_before:] if start <= t <= end - 0.5]
+    both = [k for k in images if k in tracked and k in answered]
+    stamp = np.array([float(k) for k in both])
+    t_received, tracking_ms = np.array([tracked[k] for k in both]).reshape(-1, 2).T
+    c_received, twist = np.array([answered[k] for k in both]).reshape(-1, 2).T
+    stages = {'image hop': (t_received - stamp) * 1e3, 'tracking': tracking_ms,
+              'features hop': (c_received - t_received) * 1e3 - tracking_ms,
+              'control': (twist - c_received) * 1e3}
     return {'fps': fps, 'mode': 'features' if tick_on_features else 'timer', 'images': len(images),
-            'not_tracked': sum(round(t, 6) not in tracked_set for t in images),
-            'not_answered': sum(round(t, 6) not in answered_set for t in images),
-            'latency_ms': latency, 'memory': memory, 'states': _states(recorder.statuses[statuses_before:])}
+            'not_tracked': sum(k not in tracked for k in images),
+            'not_answered': sum(k not in answered for k in images),
+            'latency_ms': (twist - stamp) * 1e3, 'stages_ms': stages, 'memory': memory,
+            'states': _states(recorder.statuses[statuses_before:])}
 
 
 def _states(statuses) -> dict:
@@ -160,43 +167,59 @@ def memory_growth(samples, warm_up_s: float = 10.0):
 
 def run():
     raw = raw_cost_ms()
-    runs = [ros_run(30.0, LONG_RUN_S), ros_run(100.0, SHORT_RUN_S), ros_run(30.0, SHORT_RUN_S / 2, False)]
     raw_p50 = float(np.percentile(raw, 50))
+    runs = [ros_run(30.0, LONG_RUN_S), ros_run(100.0, SHORT_RUN_S), ros_run(30.0, SHORT_RUN_S / 2, False)]
     lines = [f'## ROS 2 loop: end-to-end latency, drops, memory ({"quick" if QUICK else "full"} mode)', '',
-             f'Case {CASE} (640x480, 4 dots, image noise σ {NOISE_SIGMA:g}), SOCO servoing every tick. '
-             f'Long run {LONG_RUN_S:g} s at 30 Hz, short runs {SHORT_RUN_S:g} s'
+             f'Case {CASE} (640x480, 4 dots, image noise σ {NOISE_SIGMA:g}), SOCO servoing on every tick, '
+             f'three node processes. Long run {LONG_RUN_S:g} s at 30 Hz, short runs {SHORT_RUN_S:g} s'
              f'{" (SOCOVS_BENCH_QUICK=1)" if QUICK else ""}.', '',
-             f'Raw tracker + controller without ROS: p50 {raw_p50:.2f} ms, p99 {np.percentile(raw, 99):.2f} ms '
-             f'({len(raw)} frames).', '',
-             '| camera/control rate | tick | images | latency p50 (ms) | p99 (ms) | max (ms) | ROS adds at p50 (ms) '
-             '| not tracked | not answered |', '|---|---|---|---|---|---|---|---|---|']
-    ok = True
+             f'Raw DotTracker.process + SOCO compute without ROS, same frames: p50 {raw_p50:.2f} ms, '
+             f'p99 {np.percentile(raw, 99):.2f} ms ({len(raw)} frames).', '',
+             '| asked rate | tick | images (achieved Hz) | latency p50 (ms) | p99 (ms) | max (ms) '
+             '| ROS adds at p50 (ms) | not tracked | not answered |', '|---|---|---|---|---|---|---|---|---|']
+    checks = []
     for r in runs:
         lat = r['latency_ms']
+        duration = LONG_RUN_S if r is runs[0] else (SHORT_RUN_S if r is runs[1] else SHORT_RUN_S / 2)
+        achieved = r['images'] / max(duration - 0.5, 1e-9)
         if lat.size == 0:
-            lines.append(f'| {r["fps"]:g} Hz | {r["mode"]} | {r["images"]} | no answered image: {r["states"]} |')
-            ok = False
+            lines.append(f'| {r["fps"]:g} Hz | {r["mode"]} | {r["images"]} | no answered image: '
+                         f'{r["states"]} |')
+            checks.append((f'{r["fps"]:g} Hz {r["mode"]}: images answered', False))
             continue
         p50, p99 = np.percentile(lat, 50), np.percentile(lat, 99)
-        lines.append(f'| {r["fps"]:g} Hz | {r["mode"]} | {r["images"]} | {p50:.2f} | {p99:.2f} | {lat.max():.2f} '
-                     f'| {p50 - raw_p50:.2f} | {r["not_tracked"]} | {r["not_answered"]} |')
+        lines.append(f'| {r["fps"]:g} Hz | {r["mode"]} | {r["images"]} ({achieved:.0f} Hz) | {p50:.2f} '
+                     f'| {p99:.2f} | {lat.max():.2f} | {p50 - raw_p50:.2f} | {r["not_tracked"]} '
+                     f'| {r["not_answered"]} |')
         if r['mode'] == 'features':
-            ok &= p50 <= TARGETS['p50_ms'] and p99 <= TARGETS['p99_ms'] and \
-                p50 - raw_p50 <= TARGETS['ros_added_p50_ms']
-        if r['fps'] == 30.0 and r['mode'] == 'features':
-            ok &= r['not_tracked'] == 0 and r['not_answered'] == 0
-    long_run = runs[0]
-    lines += ['', f'Memory (VmRSS, MB) over the {LONG_RUN_S:g} s run at 30 Hz, first third vs last third of the '
-              'samples after 10 s:', '', '| node | first | last | growth |', '|---|---|---|---|']
-    for name, samples in long_run['memory'].items():
+            name = f'{r["fps"]:g} Hz'
+            checks += [(f'{name}: ROS adds <= {TARGETS["ros_added_p50_ms"]:g} ms at p50', p50 - raw_p50
+                        <= TARGETS['ros_added_p50_ms']),
+                       (f'{name}: p50 <= {TARGETS["p50_ms"]:g} ms', p50 <= TARGETS['p50_ms']),
+                       (f'{name}: p99 <= {TARGETS["p99_ms"]:g} ms', p99 <= TARGETS['p99_ms'])]
+            if r['fps'] == 30.0:
+                checks.append(('30 Hz: no frame dropped', r['not_tracked'] == 0 and r['not_answered'] == 0))
+    lines += ['', 'Where the time goes (event-driven ticks; ms, p50 / p90): image hop = image stamp to the '
+              "tracker's callback; features hop = end of tracking to the controller holding features and "
+              "pose (the tracker's messages, DDS, the controller's two callbacks); control = to the twist's "
+              'stamp.',
+              '', '| asked rate | image hop | tracking | features hop | control |', '|---|---|---|---|---|']
+    for r in runs:
+        if r['mode'] == 'features' and r['latency_ms'].size:
+            cells = ' | '.join(f'{np.percentile(v, 50):.2f} / {np.percentile(v, 90):.2f}'
+                               for v in r['stages_ms'].values())
+            lines.append(f'| {r["fps"]:g} Hz | {cells} |')
+    lines += ['', f'Memory (VmRSS, MB) over the {LONG_RUN_S:g} s run at 30 Hz: median of the first vs the '
+              'last third of the samples after 10 s (5 s apart):', '', '| node | first | last | growth |',
+              '|---|---|---|---|']
+    for name, samples in runs[0]['memory'].items():
         first, last = memory_growth(samples)
-        flat = last - first <= max(5.0, 0.05 * first)
-        ok &= flat
-        lines.append(f'| {name} | {first:.1f} | {last:.1f} | {last - first:+.1f}{"" if flat else " (not flat)"} |')
-    lines += ['', f'Targets: ROS adds <= {TARGETS["ros_added_p50_ms"]:g} ms at p50, p50 <= {TARGETS["p50_ms"]:g} ms, '
-              f'p99 <= {TARGETS["p99_ms"]:g} ms (event-driven ticks), no frame dropped at 30 Hz, memory flat: '
-              f'{"met" if ok else "NOT met"}. The timer row shows the extra wait for the next tick.', '']
-    return '\n'.join(lines), ok
+        checks.append((f'memory of {name} flat', last - first <= max(5.0, 0.05 * first)))
+        lines.append(f'| {name} | {first:.1f} | {last:.1f} | {last - first:+.1f} |')
+    lines += ['', 'Targets:', ''] + [f'- {"met" if good else "NOT met"}: {what}' for what, good in checks]
+    lines += ['', 'The timer row (controller at rate_hz, camera at the same rate) adds the wait for the next '
+              'tick: up to one period.', '']
+    return '\n'.join(lines), all(good for _, good in checks)
 
 
 if __name__ == '__main__':

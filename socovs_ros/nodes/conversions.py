@@ -11,6 +11,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped, TwistStamped
 from sensor_msgs.msg import CameraInfo, Image
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from socovs_ros.core.camera import PinholeCamera
@@ -20,6 +21,8 @@ from socovs_ros.vision.camera_info import camera_from_calibration
 
 #: Channels of the image encodings the tracker accepts.
 IMAGE_CHANNELS = {'mono8': 1, 'bgr8': 3, 'rgb8': 3}
+#: Status and ground-truth topics: reliable and deep enough that a slow recorder misses nothing.
+RECORD_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: A stamp further than this ahead of the receiver's clock is rejected (same-machine clocks).
 MAX_FUTURE_STAMP_S = 0.05
 

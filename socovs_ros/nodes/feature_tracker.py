@@ -6,8 +6,8 @@ found it publishes, with the image's header, `~/features` (PolygonStamped: one p
 target point, in target order, undistorted pixels) and `~/target_pose` (PoseStamped: the target in
 the camera optical frame). A partial detection is never published as features. `~/status`
 (diagnostic_msgs/DiagnosticStatus) follows every image: message 'ok' or 'lost', and key-values stamp
-(the image stamp, s), reason, tracked (points found), lost (their indices), reprojection_error_px,
-time_ms, and the counters of rejected messages.
+(the image stamp, s), received (when the image arrived, s), reason, tracked (points found), lost
+(their indices), reprojection_error_px, time_ms, and the counters of rejected messages.
 """
 import sys
 
@@ -20,8 +20,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from socovs_ros.core.pose import invert_transform
-from socovs_ros.nodes.conversions import (InputGuard, MalformedMessage, camera_from_msg, check_stamp,
-                                          diagnostic, image_from_msg, polygon_from_points,
+from socovs_ros.nodes.conversions import (RECORD_QOS, InputGuard, MalformedMessage, camera_from_msg,
+                                          check_stamp, diagnostic, image_from_msg, polygon_from_points,
                                           pose_msg_from_transform)
 from socovs_ros.nodes.parameters import LiveParameters, Spec, declare, pose_parameter
 from socovs_ros.nodes.runtime import run
@@ -58,7 +58,7 @@ class FeatureTrackerNode(Node):
         self.camera = self.tracker = None
         self.features_pub = self.create_publisher(PolygonStamped, '~/features', OUTPUT_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, '~/target_pose', OUTPUT_QOS)
-        self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', OUTPUT_QOS)
+        self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', RECORD_QOS)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
                                  qos_profile_sensor_data)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, qos_profile_sensor_data)
@@ -91,7 +91,7 @@ class FeatureTrackerNode(Node):
         result = self.tracker.process(image, msg.encoding, pose_hint=None if self.tracking else self.prior)
         lost = [int(i) for i in np.flatnonzero(~np.all(np.isfinite(result.points_px), axis=1))]
         ok = result.pose is not None and not lost and result.status == 'ok'
-        values = {'stamp': f'{stamp:.9f}', 'reason': result.reason,
+        values = {'stamp': f'{stamp:.9f}', 'received': f'{now:.9f}', 'reason': result.reason,
                   'tracked': len(self.target.points) - len(lost),
                   'lost': ' '.join(map(str, lost)), 'time_ms': float(result.time_ms),
                   'reprojection_error_px': float('nan') if result.pose is None

@@ -21,15 +21,14 @@ from std_msgs.msg import Header
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import integrate_twist, invert_transform
 from socovs_ros.core.servo import AXIS_NAMES
-from socovs_ros.nodes.conversions import (InputGuard, MalformedMessage, camera_to_msg, image_to_msg,
-                                          pose_msg_from_transform, twist_from_msg)
+from socovs_ros.nodes.conversions import (RECORD_QOS, InputGuard, MalformedMessage, camera_to_msg,
+                                          image_to_msg, pose_msg_from_transform, twist_from_msg)
 from socovs_ros.nodes.parameters import LiveParameters, Spec, declare
 from socovs_ros.nodes.runtime import run
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.vision.renderer import RenderOptions, render_target
 
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-POSE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 SPECS = (
     Spec('scenario', '', 'scenario file or case name (config/cases): cameras, target, initial pose',
@@ -99,7 +98,7 @@ class MockCameraRobotNode(Node):
         self.robot = TwistIntegrator(self.scenario.initial_pose, self._now())
         self.image_pub = self.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
         self.info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
-        self.pose_pub = self.create_publisher(PoseStamped, '~/camera_pose', POSE_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, '~/camera_pose', RECORD_QOS)
         self.create_subscription(TwistStamped, fixed['twist_topic'], self._on_twist, COMMAND_QOS)
         self.timer = None
         self.params = LiveParameters(self, [s for s in SPECS if not s.read_only], dict, self._apply)

@@ -6,8 +6,9 @@ frame) and `feature_tracker/status`. A timer at `rate_hz` (or every new features
 `tick_on_features`) runs the controller and publishes a TwistStamped on `twist_topic` (reliable,
 stamped with the publish time, m/s and rad/s, in the camera optical frame or, with `hand_eye`, in
 `tool_frame`). `~/status` (DiagnosticStatus, every tick): message = the state (disabled, waiting,
-servoing, converged, lost, fault) and key-values with the errors, the solve time and the stamp of the
-features the twist answers. `/diagnostics` (DiagnosticArray, 1 Hz and on every state change).
+servoing, converged, lost, fault) and key-values with the errors, the solve time, the stamp of the
+features the twist answers (`features_stamp`, the image's), when they arrived (`features_received`) and
+the twist's stamp (`twist_stamp`). `/diagnostics` (DiagnosticArray, 1 Hz and on every state change).
 Services: `~/enable` (SetBool), `~/capture_goal` (Trigger: the current features and pose become the goal).
 
 Every tick that is not 'servoing' commands an exactly zero twist; when disabled, one zero twist is sent
@@ -35,8 +36,8 @@ from socovs_ros.core.interaction import DEPTH_MODES
 from socovs_ros.core.metrics import pose_errors
 from socovs_ros.core.pose import invert_transform, transform_points, twist_adjoint
 from socovs_ros.core.servo import METHODS, PBVS_ROTATIONS, ControllerConfig, ServoGoal, ServoMeasurement
-from socovs_ros.nodes.conversions import (InputGuard, MalformedMessage, camera_from_msg, check_stamp,
-                                          diagnostic, diagnostic_values, points_from_polygon,
+from socovs_ros.nodes.conversions import (RECORD_QOS, InputGuard, MalformedMessage, camera_from_msg,
+                                          check_stamp, diagnostic, diagnostic_values, points_from_polygon,
                                           transform_from_pose_msg, twist_msg)
 from socovs_ros.nodes.parameters import LiveParameters, Spec, declare, pose_parameter
 from socovs_ros.nodes.runtime import run
@@ -159,6 +160,7 @@ class Measurement:
     stamp: float
     features_px: np.ndarray
     T_camera_target: np.ndarray
+    received: float              # node clock when the pair was complete
 
 
 class VisualServoControllerNode(Node):
@@ -188,8 +190,8 @@ class VisualServoControllerNode(Node):
         self.params = LiveParameters(self, live, lambda v: build_settings(v, len(self.target_points)),
                                      self._apply)
         self.twist_pub = self.create_publisher(TwistStamped, fixed['twist_topic'], COMMAND_QOS)
-        self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', TRACKER_QOS)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', TRACKER_QOS)
+        self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', RECORD_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RECORD_QOS)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
                                  qos_profile_sensor_data)
         self.create_subscription(PolygonStamped, 'feature_tracker/features', self._on_features, TRACKER_QOS)
@@ -284,7 +286,7 @@ class VisualServoControllerNode(Node):
         self._pending[kind] = (stamp, value)
         features, pose = self._pending['features'], self._pending['pose']
         if features is not None and pose is not None and features[0] == pose[0]:
-            self.measurement = Measurement(stamp, features[1], pose[1])
+            self.measurement = Measurement(stamp, features[1], pose[1], self._now())
             if self.settings.tick_on_features:
                 self.tick()
 
@@ -404,7 +406,8 @@ class VisualServoControllerNode(Node):
             'feature_error_max_px': self.last_errors[0], 'feature_error_rms_px': self.last_errors[1],
             'position_error_m': self.last_errors[2], 'rotation_error_deg': self.last_errors[3],
             'solve_time_us': self.last_solve_time_us,
-            'features_stamp': f'{features_stamp:.9f}', 'twist_stamp': f'{twist_stamp:.9f}'}
+            'features_stamp': f'{features_stamp:.9f}', 'twist_stamp': f'{twist_stamp:.9f}',
+            'features_received': f'{self.measurement.received if self.measurement else math.nan:.9f}'}
         name = self.get_fully_qualified_name()
         self.status_pub.publish(diagnostic(name, LEVELS[state], state, values))
         if changed or now - self.last_diagnostics >= DIAGNOSTICS_PERIOD_S:

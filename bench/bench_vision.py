@@ -1,15 +1,22 @@
 """Cost and accuracy of the vision front end (`python -m bench.run_all bench.bench_vision`).
 
-Speed, one run, side by side on the same rendered frames (the paper's 4-dot target seen by the
-Firefly MV, tilted up to 30°, noise σ 3 grey levels, a 30 % lighting gradient), each frame timed with
-time.perf_counter around the call:
-- baseline: a plain cv2.threshold (Otsu) + cv2.findContours + cv2.moments of every contour, full frame;
+Speed: the same rendered frames (the paper's 4-dot target seen by the Firefly MV, tilted up to 30°,
+noise σ 3 grey levels, a 30 % lighting gradient) go through every contender, frame by frame, so a
+change of the machine's load hits all of them alike. Each call is timed with time.perf_counter and
+gets a fresh copy of the frame (as a ROS node gets one from its message: in memory, none left in the
+cache by the call before). The contenders:
+- baseline: cv2.threshold (Otsu) + cv2.findContours + cv2.moments of every contour on the whole
+  frame: pixel-level centroids of every blob, no shape test, no background model, no order, no pose;
 - full detection + pose: `DotTracker.process` with no prior (adaptive threshold on the whole frame,
-  shape filters, sub-pixel centroids, order by size, pose, perspective-bias correction);
-- tracking: the same tracker on a smooth sequence of those poses, so every frame is searched in
-  windows around the predicted dots.
-At 640x480 and at 1280x1024 (the same camera scaled by 2). Also the renderer's cost (the mock camera's
-frame). Targets: tracking median <= 1.5x the baseline's, full detection median <= 3 ms at 640x480.
+  shape filters, sub-pixel centroids on the background-subtracted patches, order by size, pose,
+  perspective-bias correction);
+- tracking: the same tracker on the frames in sequence, so every frame is measured in windows around
+  the predicted dots (only their pixels are read), then the bias correction and the pose refinement;
+- of which the pose: `refine_pose` alone on the tracked points from the previous frame's pose (the
+  tracker's pose step without the bias correction);
+- render: the renderer's cost per frame (the mock camera's).
+At 640x480 and at 1280x1024 (the same camera scaled by 2). Targets: tracking median <= 1.5x the
+baseline's, full detection median <= 3 ms at 640x480.
 
 Accuracy: RMS error of the centres against the renderer's ground truth (the projected dot centres),
 raw centroids (ellipse centres) and with the perspective bias removed, by tilt and distance; and the
@@ -24,6 +31,7 @@ import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.pose import invert_transform, theta_u, transform_from_xyz_rpy_deg
+from socovs_ros.vision.pose_estimation import refine_pose
 from socovs_ros.vision.renderer import RenderOptions, render_target
 from socovs_ros.vision.target import DotTarget, load_target
 from socovs_ros.vision.tracker import DotTracker
@@ -53,13 +61,13 @@ def baseline(image: np.ndarray):
     return [(m['m10'] / m['m00'], m['m01'] / m['m00']) for m in moments if m['m00'] > 0]
 
 
-def timed(call, image: np.ndarray, *args) -> tuple:
-    """(milliseconds, result) of call(copy of image, *args): every timed call starts from a frame
-    freshly copied into memory (as a ROS node's from its message), so none finds it left in the cache
-    by the call before."""
-    image = image.copy()
+def timed(call, data: np.ndarray, *args) -> tuple:
+    """(milliseconds, result) of call(copy of data, *args): every timed call starts from a frame
+    freshly copied into memory (as a ROS node's from its message), none from one left in the cache by
+    the call before."""
+    data = data.copy()
     start = time.perf_counter()
-    result = call(image, *args)
+    result = call(data, *args)
     return (time.perf_counter() - start) * 1e3, result
 
 
@@ -67,8 +75,8 @@ def speed(camera: PinholeCamera, target: DotTarget, frames: int) -> dict:
     poses = list(sequence(frames))
     rendered = [render_target(camera, target, T, OPTIONS) for T in poses]
     fresh, tracker = DotTracker(target, camera), DotTracker(target, camera)
-    times = {'baseline': [], 'full': [], 'tracking': [], 'render': []}
-    failures = 0
+    times = {'baseline': [], 'full': [], 'tracking': [], 'pose': [], 'render': []}
+    failures, previous = 0, None
     for frame, T in zip(rendered, poses):
         times['baseline'].append(timed(baseline, frame.image)[0])
         fresh.reset()
@@ -77,6 +85,9 @@ def speed(camera: PinholeCamera, target: DotTarget, frames: int) -> dict:
         elapsed, tracked = timed(tracker.process, frame.image)
         times['tracking'].append(elapsed)
         failures += (full.status != 'ok') + (tracked.status != 'ok')
+        if previous is not None and tracked.status == 'ok':
+            times['pose'].append(timed(refine_pose, tracked.points_px, target.points, camera, previous)[0])
+        previous = tracked.pose.T_camera_target if tracked.pose is not None else None
         start = time.perf_counter()
         render_target(camera, target, T, OPTIONS)
         times['render'].append((time.perf_counter() - start) * 1e3)
@@ -142,24 +153,28 @@ def run():
     results = {'640x480': speed(FIREFLY, target, FRAMES), '1280x1024': speed(large, target, FRAMES // 3)}
     lines = ['## Vision front end', '',
              f'{FRAMES} rendered frames of the paper\'s target at 0.2-0.22 m (tilt up to 30°, noise σ 3, '
-             '30 % lighting gradient), mono8, timed per call (ms; the 1280x1024 row on a third as many):', '',
+             '30 % lighting gradient), mono8, the same frames for every column, each call timed on a fresh '
+             'copy of the frame (ms, median and p99; the 1280x1024 row on a third as many). Baseline: Otsu '
+             'threshold + external contours + their moments, pixel-level centroids of every blob, nothing '
+             'else. Tracker: shape filters, sub-pixel centroids on background-subtracted patches, order, '
+             'pose and perspective-bias correction; tracking reads only the windows around the predicted '
+             'dots.', '',
              '| image | baseline findContours+moments | full detection + pose | tracking (windows) + pose | '
-             'tracking / baseline | render (mock camera) | failures |',
-             '|---|---|---|---|---|---|---|']
+             'of which refine_pose | tracking / baseline | render (mock camera) | failures |',
+             '|---|---|---|---|---|---|---|---|']
     for name, s in results.items():
         ratio = s['tracking'][0] / s['baseline'][0]
         lines.append(f'| {name} | {s["baseline"][0]:.3f} (p99 {s["baseline"][1]:.3f}) | '
                      f'{s["full"][0]:.3f} (p99 {s["full"][1]:.3f}) | {s["tracking"][0]:.3f} '
-                     f'(p99 {s["tracking"][1]:.3f}) | {ratio:.2f}x | {s["render"][0]:.2f} '
-                     f'(p99 {s["render"][1]:.2f}) | {s["failures"]} |')
+                     f'(p99 {s["tracking"][1]:.3f}) | {s["pose"][0]:.3f} | {ratio:.2f}x | '
+                     f'{s["render"][0]:.2f} (p99 {s["render"][1]:.2f}) | {s["failures"]} |')
     small = results['640x480']
     ratio_ok = small['tracking'][0] <= TRACKING_RATIO_TARGET * small['baseline'][0]
     full_ok = small['full'][0] <= FULL_DETECTION_TARGET_MS
     ok = ratio_ok and full_ok and all(s['failures'] == 0 for s in results.values())
     lines += ['', f'Targets at 640x480: tracking ≤ {TRACKING_RATIO_TARGET}x baseline: '
               f'{"met" if ratio_ok else "NOT met"}; full detection ≤ {FULL_DETECTION_TARGET_MS} ms: '
-              f'{"met" if full_ok else "NOT met"}. (The baseline gives pixel-level centroids only: no '
-              'sub-pixel background model, no order, no pose.)', '',
+              f'{"met" if full_ok else "NOT met"}.', '',
               'Centre error against the projected dot centres (RMS px, no noise); raw centroid = the '
               'ellipse centre:', '',
               '| distance m | tilt ° | raw centroid | bias removed | views |', '|---|---|---|---|---|']

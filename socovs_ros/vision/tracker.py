@@ -552,9 +552,11 @@ class DotTracker:
         """Perspective bias (n_found, 2) of the found dots' centroids: ellipse centre - projected centre."""
         if not self.options.correct_perspective_bias:
             return np.zeros((int(found.sum()), 2))
-        target = self.target
-        bias = perspective_bias(self.camera.matrix, T_camera_target, target.points[found],
-                                target.normals[found], target.dot_diameters[found] / 2)
+        target, every = self.target, found.all()
+        bias = perspective_bias(self.camera.matrix, T_camera_target,
+                                target.points if every else target.points[found],
+                                target.normals if every else target.normals[found],
+                                (target.dot_diameters if every else target.dot_diameters[found]) / 2)
         return bias if np.isfinite(bias).all() else np.zeros_like(bias)
 
     def _measure_pose(self, image_px: np.ndarray, found: np.ndarray, start_pose: Optional[np.ndarray]):
@@ -562,28 +564,33 @@ class DotTracker:
         acceptable reprojection error (`_error_limit`).
 
         With a start pose (the last frame's, or the one that ordered the dots): the bias at that pose,
-        then Gauss-Newton from it. Otherwise (or if that does not fit): `estimate_pose`, then
+        then Levenberg-Marquardt from it. Otherwise (or if that does not fit): `estimate_pose`, then
         `bias_iterations` rounds of bias removal and refinement.
         """
         n = len(self.target.points)
-        points = np.full((n, 2), np.nan)
         if not found.any():
-            return points, None, 0.0
+            return np.full((n, 2), np.nan), None, 0.0
         every = found.all()
         measured, _ = self._undistort(image_px if every else image_px[found])
         model = self.target.points if every else self.target.points[found]
         limit = self._error_limit(measured)
+        pose = None
         if start_pose is not None:
-            points[found] = measured - self._bias(start_pose, found)
-            pose = refine_pose(points[found], model, self.camera, start_pose)
-            if pose is not None and pose.reprojection_error_px <= limit:
-                return points, pose, limit
-        points[found] = measured
-        pose = estimate_pose(measured, model, self.camera, self._pose, self.options.pose_method,
-                             planar=self.target.planar)
-        for _ in range(self.options.bias_iterations if pose is not None else 0):
-            points[found] = measured - self._bias(pose.T_camera_target, found)
-            pose = refine_pose(points[found], model, self.camera, pose.T_camera_target)
+            corrected = measured - self._bias(start_pose, found)
+            pose = refine_pose(corrected, model, self.camera, start_pose)
+            if pose is not None and pose.reprojection_error_px > limit:
+                pose = None
+        if pose is None:
+            corrected = measured
+            pose = estimate_pose(measured, model, self.camera, self._pose, self.options.pose_method,
+                                 planar=self.target.planar)
+            for _ in range(self.options.bias_iterations if pose is not None else 0):
+                corrected = measured - self._bias(pose.T_camera_target, found)
+                pose = refine_pose(corrected, model, self.camera, pose.T_camera_target)
+        if every:
+            return corrected, pose, limit
+        points = np.full((n, 2), np.nan)
+        points[found] = corrected
         return points, pose, limit
 
 

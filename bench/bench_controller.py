@@ -8,10 +8,14 @@ One run, side by side on the same closed-loop data (`python -m bench.bench_contr
 - the same SOCO tick written in cvxpy as a typical user would (bench/soco_cvxpy.py, Clarabel backend),
   on every CVXPY_EVERY-th tick, which also cross-checks the hand-built program (objective values).
 The closed loops are exact: true projections of the paper's camera and ±0.25 m square, exact rigid-body
-integration of the SOCO twist. Then 10,000 more SOCO ticks (runs repeated, a fresh solver per run) under
-tracemalloc, for the memory check. Targets: SOCO median ≤ 2x the IBVS law, ≥ 10x faster than cvxpy, no
-solver failure, memory flat.
+integration of the SOCO twist. The three timed calls take turns at being first in a tick, so that none
+profits systematically from the caches the one before it warmed. Then 10,000 more SOCO ticks (runs
+repeated, a fresh solver per run) under tracemalloc, for the memory check, and the robustness loops:
+ROBUSTNESS_TICKS ticks each, on to the noise floor of the exact simulation (where the σ-scaled bounds are
+largest), with noise and a miscalibrated camera, limits, masked axes, bounds. Targets: SOCO median ≤ 2x
+the IBVS law, ≥ 10x faster than cvxpy, no solver failure, memory flat.
 """
+import math
 import resource
 import sys
 import time
@@ -27,6 +31,7 @@ from socovs_ros.core.interaction import servo_interaction_matrix
 from socovs_ros.core.pose import (integrate_twist, invert_transform, pose_error, pose_jacobian, pose_vector,
                                   transform_from_xyz_rpy_deg, transform_points)
 from socovs_ros.core.servo import ControllerConfig, ServoGoal, ServoMeasurement
+from socovs_ros.core.soco import DEGENERATE_NORM
 
 CAMERA = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
 SQUARE = np.array([[0.25, -0.25, 0.0], [0.25, 0.25, 0.0], [-0.25, 0.25, 0.0], [-0.25, -0.25, 0.0]])
@@ -42,6 +47,35 @@ RUNS = (
       'axis_mask': (True, True, True, False, False, True)}),
 )
 TICKS_PER_RUN = 900
+BOUNDS = (10.0, 10.0, 500.0, 500.0)
+MISCALIBRATED = CAMERA.with_intrinsics(fx=850.0, fy=1150.0, cx=230.0, cy=276.0)
+#: (name, initial pose, desired pose, extra config, believed camera, uniform pixel noise ±): untimed loops of
+#: ROBUSTNESS_TICKS ticks; every tick must be 'ok', except 'infeasible' at the noise floor of a noisy run
+ROBUSTNESS_RUNS = (
+    ('general 6-DOF', ([-0.4, 0.0, -2.1], [8, 6, 70]), ([0, 0, -1.5], [0, 0, 0]), {}, CAMERA, 0.0),
+    ('179°', ([0, 0, -1.5], [0, 0, 179]), ([0, 0, -1.5], [0, 0, 0]), {}, CAMERA, 0.0),
+    ('179°, pixel weight', ([0, 0, -1.5], [0, 0, 179]), ([0, 0, -1.5], [0, 0, 0]), {'feature_weight': 1.0},
+     CAMERA, 0.0),
+    ('90° at the border, bounds', ([0, 0, -1.05], [0, 0, 90]), ([0, 0, -1.05], [0, 0, 0]),
+     {'image_bounds': BOUNDS}, CAMERA, 0.0),
+    ('179° at the border, bounds', ([0, 0, -1.05], [0, 0, 179]), ([0, 0, -1.05], [0, 0, 0]),
+     {'image_bounds': BOUNDS}, CAMERA, 0.0),
+    ('±2 px noise, miscalibrated (case 7)', ([-0.4, 0.0, -2.1], [8, 6, 70]), ([0, 0, -1.5], [0, 0, 0]),
+     {'image_bounds': (0.0, 0.0, 512.0, 512.0)}, MISCALIBRATED, 2.0),
+    ('limits 0.02 m/s, 0.1 rad/s', ([0.2, -0.1, -1.9], [0, 0, 40]), ([0, 0, -1.5], [0, 0, 0]),
+     {'linear_velocity_limit': 0.02, 'angular_velocity_limit': 0.1}, CAMERA, 0.0),
+    ('ωx = ωy = 0', ([0.2, -0.1, -1.9], [0, 0, 40]), ([0, 0, -1.5], [0, 0, 0]),
+     {'axis_mask': (True, True, True, False, False, True)}, CAMERA, 0.0),
+    ('λ = 0.95, bounds', ([0.3, 0.2, -2.0], [-10, 5, -60]), ([0, 0, -1.5], [0, 0, 0]),
+     {'image_bounds': (0.0, 0.0, 512.0, 512.0), 'error_reduction_rate': 0.95}, CAMERA, 0.0),
+    ('λ = 0.95, limits 0.1 m/s, 0.5 rad/s', ([0.2, -0.1, -1.9], [0, 0, 40]), ([0, 0, -1.5], [0, 0, 0]),
+     {'linear_velocity_limit': 0.1, 'angular_velocity_limit': 0.5, 'error_reduction_rate': 0.95},
+     CAMERA, 0.0),
+    ('λ = 0.9, ωx = ωy = 0, bounds', ([0.2, -0.1, -1.9], [0, 0, 40]), ([0, 0, -1.5], [0, 0, 0]),
+     {'axis_mask': (True, True, True, False, False, True), 'error_reduction_rate': 0.9,
+      'image_bounds': BOUNDS}, CAMERA, 0.0),
+)
+ROBUSTNESS_TICKS = 1500
 CVXPY_EVERY = 10
 MEMORY_TICKS = 10_000
 #: memory is flat when, between tick 1,000 and the end, traced Python memory grows less than this ...
@@ -117,18 +151,18 @@ def closed_loops():
         soco.set_goal(goal)
         ibvs.set_goal(goal)
         T = transform_from_xyz_rpy_deg(xyz0, rpy0)
+        calls = {'soco': lambda m: soco.compute(m), 'law': lambda m: ibvs_law(config, goal, m),
+                 'ibvs': lambda m: ibvs.compute(m)}
+        order = list(calls)
         for tick in range(TICKS_PER_RUN):
             features, depths = observe(T)
             m = ServoMeasurement(features, depths, T)
-            start = clock()
-            out = soco.compute(m)
-            times['soco'].append(clock() - start)
-            start = clock()
-            ibvs_law(config, goal, m)
-            times['law'].append(clock() - start)
-            start = clock()
-            ibvs.compute(m)
-            times['ibvs'].append(clock() - start)
+            for name_call in order[tick % 3:] + order[:tick % 3]:     # each call first in turn
+                start = clock()
+                result = calls[name_call](m)
+                times[name_call].append(clock() - start)
+                if name_call == 'soco':
+                    out = result
             statuses[out.status] = statuses.get(out.status, 0) + 1
             iterations.append(out.iterations)
             if tick % CVXPY_EVERY == 0 and out.status == 'ok':
@@ -185,25 +219,53 @@ def _us(values, q=None):
     return float(np.median(a)) if q is None else float(np.percentile(a, q))
 
 
+def robustness():
+    """(table rows, failures, iterations) of the ROBUSTNESS_RUNS loops (untimed)."""
+    rng = np.random.default_rng(0)
+    rows, failures, iterations = [], 0, []
+    for name, (xyz0, rpy0), (xyz_d, rpy_d), extra, believed, noise in ROBUSTNESS_RUNS:
+        soco = make_controller(ControllerConfig(**extra), believed)
+        goal = goal_of(transform_from_xyz_rpy_deg(xyz_d, rpy_d))
+        soco.set_goal(goal)
+        T = transform_from_xyz_rpy_deg(xyz0, rpy0)
+        statuses = {}
+        for _ in range(ROBUSTNESS_TICKS):
+            features, depths = observe(T)
+            measured = features + rng.uniform(-noise, noise, features.shape) if noise else features
+            out = soco.compute(ServoMeasurement(measured, depths, T))
+            statuses[out.status] = statuses.get(out.status, 0) + 1
+            iterations.append(out.iterations)
+            T = integrate_twist(T, out.twist, soco.config.dt)
+        allowed = ('ok', 'infeasible') if noise else ('ok',)
+        failures += sum(n for status, n in statuses.items() if status not in allowed)
+        retries = soco._problem.fresh_solves - 1
+        final = np.abs(observe(T)[0] - goal.features_px).max()
+        counts = ', '.join(f'{status} {n}' for status, n in statuses.items())
+        rows.append(f'| {name} | {counts} | {retries} | {final:.2g} px |')
+    return rows, failures, iterations
+
+
 def run():
     """(markdown report, targets met)."""
     times, statuses, iterations, gaps, rows, inaccurate = closed_loops()
     traced, peak, rss, memory_failures = memory_check()
+    robust_rows, robust_failures, robust_iterations = robustness()
     soco, law, ibvs = _us(times['soco']), _us(times['law']), _us(times['ibvs'])
     soco_sub, cvx = _us(times['soco_sub']), _us(times['cvxpy'])
     ratio_law, ratio_cvxpy = soco / law, cvx / soco_sub
-    failures = sum(n for status, n in statuses.items() if status != 'ok') + memory_failures
+    failures = sum(n for status, n in statuses.items() if status != 'ok') + memory_failures + robust_failures
     flat = traced < MAX_TRACED_GROWTH_BYTES and rss < MAX_RSS_GROWTH_BYTES
     checks = {'SOCO ≤ 2x the IBVS law (median)': ratio_law <= 2.0,
               'SOCO ≥ 10x faster than cvxpy (median)': ratio_cvxpy >= 10.0,
-              'no solver failure': failures == 0,
+              'no solver failure (timed, memory and robustness runs)': failures == 0,
               f'memory flat over {MEMORY_TICKS:,} ticks': flat}
     ok = all(checks.values())
+    cost, iterations_now = cost_breakdown()
     lines = [
         '## Controller tick cost (bench/bench_controller.py)', '',
         f'{len(times["soco"])} closed-loop SOCO ticks (λ = 0.99, Δt = 0.1 s, the paper camera and square); '
         f'cvxpy on every {CVXPY_EVERY}th tick ({len(times["cvxpy"])} ticks). Times: time.perf_counter around '
-        'each call, in µs.', '',
+        'each call, in µs; SOCO, the IBVS law and IbvsController take turns at being first in a tick.', '',
         '| run | ticks | final max feature error | |', '|---|---|---|---|', *rows, '',
         '| per tick | median µs | p99 µs |', '|---|---|---|',
         f'| SOCO `compute()` (persistent Clarabel, in-place update) | {soco:.0f} | '
@@ -225,14 +287,30 @@ def run():
         f'{traced / 1024:.1f} kB, '
         f'tracemalloc peak {peak / 1024:.0f} kB, RSS growth {rss / 1024:.0f} kB',
         '', *[f'- [{"x" if passed else " "}] {name}' for name, passed in checks.items()], '',
+        f'Robustness: {len(ROBUSTNESS_RUNS)} untimed loops of {ROBUSTNESS_TICKS:,} ticks, on past '
+        'convergence to the noise floor (exact simulation: errors down to 1e-6 px); "retries" are ticks that '
+        'the persistent solver did not solve and a fresh solver did (or found infeasible). Clarabel '
+        'iterations: median '
+        f'{np.median(robust_iterations):.0f}, mean {np.mean(robust_iterations):.2f}, '
+        f'max {max(robust_iterations)}.',
+        '', '| loop | statuses | retries | final max feature error |', '|---|---|---|---|', *robust_rows, '',
+        'Where one mid-run tick goes (general 6-DOF run, tick 300; parts timed round-robin, so each starts '
+        f'with caches warmed by the others; median µs; {iterations_now} interior-point iterations):', '',
+        '| part | µs | x IBVS law |', '|---|---|---|',
+        *[f'| {name} | {us:.0f} | {us / cost["IBVS law"]:.2f} |' for name, us in cost.items()], '',
     ]
-    if ratio_law > 2.0:
-        cost, iterations_now = cost_breakdown()
-        lines += ['The 2x target is not met. Where one mid-run tick goes (parts timed round-robin, '
-                  f'median µs; this tick took {iterations_now} interior-point iterations):', '',
-                  '| part | µs | x IBVS law |', '|---|---|---|',
-                  *[f'| {name} | {us:.0f} | {us / cost["IBVS law"]:.2f} |' for name, us in cost.items()], '']
     return '\n'.join(lines), ok
+
+
+def tick_arguments(controller, goal, m):
+    """The arguments of SocoProblem.load / solve for a measurement, as SocoController._twist builds them."""
+    config = controller.config
+    e_c, e_s, G, L = tick_data(config, goal, m)
+    w = controller.feature_weight
+    norm2_c, norm2_s = float(e_c @ e_c), float(e_s @ e_s)
+    degenerate = (norm2_c <= DEGENERATE_NORM ** 2, norm2_s <= DEGENERATE_NORM ** 2)
+    return (e_c, e_s, G, L, m.features_px.reshape(-1), math.sqrt(norm2_c + w * w * norm2_s), degenerate,
+            config.dt, config.error_reduction_rate, w, controller.alpha)
 
 
 def cost_breakdown(repeats=300):
@@ -249,8 +327,8 @@ def cost_breakdown(repeats=300):
     m = ServoMeasurement(features, depths, T)
     controller.compute(m)
     problem, goal_P, P = controller._problem, pose_vector(goal.camera_pose), pose_vector(T)
-    args = (*tick_data(config, goal, m), features.reshape(-1), config.dt, config.error_reduction_rate,
-            controller.feature_weight, controller.alpha)
+    args = tick_arguments(controller, goal, m)
+    L = args[3]
     parts = {
         'measurement checks': lambda: controller._check_measurement(m),
         'P and e_c (core.pose)': lambda: pose_error(pose_vector(T), goal_P),
@@ -261,6 +339,7 @@ def cost_breakdown(repeats=300):
         'Clarabel update()': problem.push,
         'Clarabel solve()': problem.solver.solve,
         'IBVS law': lambda: ibvs_law(config, goal, m),
+        'numpy pinv of L (in the IBVS law)': lambda: np.linalg.pinv(L),
         'compute() total': lambda: controller.compute(m),
     }
     samples = {name: [] for name in parts}
@@ -271,8 +350,9 @@ def cost_breakdown(repeats=300):
             f()
             samples[name].append(clock() - start)
     cost = {name: float(np.median(v) * 1e6) for name, v in samples.items()}
+    outside = ('IBVS law', 'numpy pinv of L (in the IBVS law)', 'compute() total')
     cost['rest of compute() (twist, limits, output)'] = cost['compute() total'] - sum(
-        v for name, v in cost.items() if name not in ('IBVS law', 'compute() total'))
+        v for name, v in cost.items() if name not in outside)
     return cost, controller.compute(m).iterations
 
 

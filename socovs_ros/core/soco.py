@@ -60,6 +60,7 @@ CONVERGED_NORM = 1e-12
 DEGENERATE_NORM = 1e-12
 #: Clarabel's feasibility and duality-gap tolerances (see clarabel_settings).
 TOLERANCE = 1e-7
+GAP_TOLERANCE = 1e-6
 #: Caps of the σ-scaled box bounds, times 1/w (visibility) and 1/Δt (velocity): twice what (3.17) implies.
 VISIBILITY_CAP = 4.0
 VELOCITY_CAP = 4.0 * math.sqrt(3.0)
@@ -71,19 +72,24 @@ def clarabel_settings() -> clarabel.DefaultSettings:
     """Settings of every SOCO solve: quiet, presolve off (needed for in-place updates).
 
     Equilibration and iterative refinement stay on (the default): Clarabel fails on this problem
-    without them. Feasibility and gap tolerances are 1e-7 instead of 1e-8: the optimum is degenerate
-    (α τ_c + τ_s ≈ 0 with both cones at their apex) and Clarabel stalls just above 1e-8. Measured on
-    nine closed loops of 1,500 ticks (general, 180°, pixel weight, 90°/180° at the image border,
-    noise with miscalibration, velocity limits, masked axes): at 1e-8, 1,514 of 13,500 ticks ended
-    'AlmostSolved' even after the fresh-solver retry; at 1e-7 none did (14 needed the retry), in about
-    one iteration fewer.
+    without them. The feasibility tolerance, which is what the tick's guarantees (the cone (3.17) and
+    the boxes) hold to in the unit-error scaling, is TOLERANCE = 1e-7; the duality-gap tolerances are
+    GAP_TOLERANCE = 1e-6: the optimum is degenerate (α τ_c + τ_s ≈ 0 with both cones at their apex), so
+    a tighter gap only moves the twist within the near-optimal set, and Clarabel stalls just above
+    1e-8. Measured on the robustness loops of bench/bench_controller.py (11 x 1,500 ticks, on to the
+    noise floor), the tolerances changed by hand: all at 1e-8, 1,276 ticks 'solver_failed' even after
+    the fresh-solver retry; all at 1e-7, none (12 retries), 7.2 iterations per tick on average; gap
+    1e-6, none (9 retries), 6.6 iterations, the same worst cone excess (6e-8 relative); the closed
+    loops of test_soco.py then give the same general-move paths to 5 digits (the 6 cm camera path of
+    the 179° case within 2%).
     """
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.presolve_enable = False
     settings.equilibrate_enable = True
     settings.iterative_refinement_enable = True
-    settings.tol_feas = settings.tol_gap_abs = settings.tol_gap_rel = TOLERANCE
+    settings.tol_feas = TOLERANCE
+    settings.tol_gap_abs = settings.tol_gap_rel = GAP_TOLERANCE
     settings.max_iter = 100
     return settings
 
@@ -96,16 +102,17 @@ class SocoProblem:
     whatever the number of points. For the distance to the line through u, ‖A_u M v‖ = ‖R[1:, 1:] v‖
     with [u M] = Q R, so the projector is never formed and its null direction leaves no rounding
     residue. Rows (s = b - A x ∈ K), in this order:
-      SOC 1+(m+1) (3.17): [λ ; R1 [v; 1/σ]]  [J E] = Q1 R1,  J = [G; w L]Δt,  E = [e_c; w e_s]
+      SOC 1+(m+1) (3.17): [λ ; R1 [1/σ; v]]  [E J] = Q1 R1,  E = [e_c; w e_s],  J = [G; w L]Δt
       SOC 1+r2    (3.20): [τ_c ; R2 v]      [e_c  G Δt] = Q R,  R2 = R[1:, 1:],   r2 = min(6, m)
       SOC 1+r3    (3.21): [τ_s ; R3 v]      [e_s  L Δt] = Q R,  R3 = R[1:, 1:],   r3 = min(2n, m)
       NN          (3.22): hi - s - L Δt v ≥ 0,  s - lo + L Δt v ≥ 0   (when image_bounds are set)
       NN          (3.23): hi_j - v_j ≥ 0,  v_j - lo_j ≥ 0   for the free axes with a finite limit
     (R2, R3 get one more row when u ≈ 0 and A_u = I: R of M Δt itself; a row that R[1:, 1:] lacks is
     0.) The pattern of A (the upper triangles, the dense visibility rows, the ±1 of τ and of the
-    velocity rows) depends only on the structure. Per tick, the matrices [J E], [e_c G Δt],
-    [e_s L Δt], ±L Δt are written into one flat work buffer, factorised there in place, and A's values
-    are one gather from it (`index`, one per case of u ≈ 0), handed to the solver by `update`.
+    velocity rows) depends only on the structure. Per tick, the matrices [e_c G Δt], [e_s L Δt],
+    [E J] (the two stacked, w times the second) and ±L Δt are written into one flat work buffer and
+    factorised there in place; A's values are one gather from it (`index`, one per case of u ≈ 0),
+    handed to the solver by `update`.
     """
 
     def __init__(self, n_points: int, free: np.ndarray, v_lower: np.ndarray, v_upper: np.ndarray,
@@ -136,9 +143,7 @@ class SocoProblem:
         self.W[one], self.W[minus_one] = 1.0, -1.0
         blocks = [self.W[o:o + r * c].reshape((r, c), order='F') for o, (r, c) in zip(offsets, shapes)]
         self.B1, self.B2, self.B3 = blocks[:3]
-        self.G1, self.L1 = self.B1[:6, :m], self.B1[6:, :m]       # J = [G Δt; w L Δt]
-        self.E1c, self.E1s = self.B1[:6, m], self.B1[6:, m]        # E = [e_c; w e_s]
-        self.R1c = self.B1[:m + 1, m]                   # R1 [0; 1], after the factorisation
+        self.B1c, self.B1s = self.B1[:6], self.B1[6:]   # [E J] = [[e_c  G Δt]; w [e_s  L Δt]]
         self.M2, self.M3 = self.B2[:, 1:], self.B3[:, 1:]
         if self.visibility:
             self.V_hi, self.V_lo = blocks[3:]
@@ -160,7 +165,9 @@ class SocoProblem:
                         yield first + i, j, at(block, 1 + i, 1 + j) if 1 + i < rows_b else zero
 
         def entries(degenerate_c, degenerate_s):
-            yield from ((rows1 + i, j, at(0, i, j)) for i in range(m + 1) for j in range(i, m))
+            # R1 [1/σ; v]: v_j is column 1 + j of the upper triangle R1
+            yield from ((rows1 + i, j, at(0, i, 1 + j))
+                        for i in range(m + 1) for j in range(max(0, i - 1), m))
             yield from line_rows(c2 + 1, 1, r2, degenerate_c)
             yield from line_rows(c3 + 1, 2, r3, degenerate_s)
             if self.visibility:
@@ -181,7 +188,6 @@ class SocoProblem:
         self.shape = (rows, cols)
         self.data = np.empty(len(self.indices))
         self.b = np.zeros(rows)
-        self.b_1 = self.b[rows1:rows1 + m + 1]
         self.b_vis, self.b_hi, self.b_lo = self.b[vis:vel], self.b[vis:vis + k2], self.b[vis + k2:vel]
         self.b_vel = self.b[vel:rows]
         self.q = np.zeros(cols)
@@ -194,6 +200,7 @@ class SocoProblem:
         self.P = sparse.csc_matrix((cols, cols))
         self.settings = clarabel_settings()
         self.solver = None
+        self.fresh_solves = 0                           # solver set-ups: the first, and every retry
 
     def solve(self, e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha):
         """(v_free as a list, iterations) of one tick; raises ControlFailure when Clarabel does not solve it.
@@ -220,15 +227,13 @@ class SocoProblem:
         if self.m < 6:
             G, L = G[:, self.free], L[:, self.free]
         M2, M3 = self.M2, self.M3
-        # [e_c  G Δt] (3.20), [e_s  L Δt] (3.21), [J E] = [G Δt  e_c; w L Δt  w e_s] (3.17), ±L Δt (3.22)
+        # [e_c  G Δt] (3.20), [e_s  L Δt] (3.21), [E J] = [e_c  G Δt; w e_s  w L Δt] (3.17), ±L Δt (3.22)
         np.multiply(G, dt, out=M2)
         np.multiply(L, dt, out=M3)
         self.B2[:, 0] = e_c
         self.B3[:, 0] = e_s
-        self.G1[...] = M2
-        np.multiply(M3, w, out=self.L1)
-        self.E1c[...] = e_c
-        np.multiply(e_s, w, out=self.E1s)
+        self.B1c[...] = self.B2
+        np.multiply(self.B3, w, out=self.B1s)
         b = self.b
         if self.visibility:
             self.V_hi[...] = M3
@@ -241,9 +246,10 @@ class SocoProblem:
         dgeqrf(self.B1, overwrite_a=True)
         dgeqrf(M2 if degenerate[0] else self.B2, overwrite_a=True)
         dgeqrf(M3 if degenerate[1] else self.B3, overwrite_a=True)
-        # every right-hand side over σ: b - A x = -R1 [v; 1/σ] for (3.17), the bounds over σ and capped
+        # every right-hand side over σ: b - A x = -R1 [1/σ; v] for (3.17) (R1[1:, 0] = 0), the bounds
+        # over σ and capped
         b[0] = lam
-        np.multiply(self.R1c, -1.0 / sigma, out=self.b_1)
+        b[1] = -self.B1[0, 0] / sigma
         if self.b_vel.size:
             np.multiply(self.v_bounds, 1.0 / sigma, out=self.b_vel)
             np.minimum(self.b_vel, VELOCITY_CAP / dt, out=self.b_vel)
@@ -265,6 +271,7 @@ class SocoProblem:
         return self.solver.solve()
 
     def _solve_fresh(self):
+        self.fresh_solves += 1
         A = sparse.csc_matrix((self.data.copy(), self.indices, self.indptr), shape=self.shape)
         self.solver = clarabel.DefaultSolver(self.P, self.q.copy(), A, self.b.copy(), self.cones,
                                              self.settings)

@@ -4,7 +4,7 @@ Every `*_from_msg` function raises `MalformedMessage` (one line naming what is w
 returning NaN or crashing; nodes count and log those with `InputGuard`.
 """
 from collections import Counter
-from typing import Dict, Optional
+from typing import Dict
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -201,12 +201,3 @@ def diagnostic(name: str, level: bytes, message: str, values: Dict[str, object],
 
 def diagnostic_values(msg: DiagnosticStatus) -> Dict[str, str]:
     return {kv.key: kv.value for kv in msg.values}
-
-
-def float_or_none(value: Optional[str]) -> Optional[float]:
-    """Parse a diagnostic value written by `diagnostic` back to a float ('' or 'nan' -> None)."""
-    try:
-        result = float(value)
-    except (TypeError, ValueError):
-        return None
-    return result if np.isfinite(result) else None

@@ -403,7 +403,8 @@ def main(argv=None) -> int:
     except ConfigError as error:
         print(f'socovs-demo: error: {error}', file=sys.stderr)
         return 2
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    for sig in (signal.SIGINT, signal.SIGTERM):   # stop the nodes, even when started with SIGINT ignored
+        signal.signal(sig, _interrupt)
     out_dir, stem = Path(args.out), f'{scenario.name}_{args.method}_ros'
     processes = NodeProcesses(params_file, loop_parameters(path, scenario, args.method, extra),
                               log_dir=out_dir / f'{stem}_logs')
@@ -444,6 +445,10 @@ def main(argv=None) -> int:
     for path in written:
         print(f'  wrote {path}')
     return 0 if status == 'converged' else 1
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def _parse_param(text: str) -> tuple:

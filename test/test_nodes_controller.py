@@ -24,7 +24,7 @@ from socovs_ros.core.pose import (invert_transform, transform_from_xyz_rpy_deg, 
                                   twist_adjoint)
 from socovs_ros.nodes import conversions as c
 from socovs_ros.nodes.visual_servo_controller import VisualServoControllerNode
-from socovs_ros.tools.demo import private_domain_id, ros_environment
+from socovs_ros.tools.demo import private_domain_id, release_domain_id, ros_environment
 
 CASE = 'case1_general'
 CAMERA = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
@@ -38,14 +38,19 @@ class Harness:
     """A controller node with overrides and a feeder/recorder node on one executor and domain."""
 
     def __init__(self, monkeypatch, **overrides):
-        domain = private_domain_id()
+        self.domain = domain = private_domain_id()
         for key, value in ros_environment(domain).items():
             monkeypatch.setenv(key, value)
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
         params = {'scenario': CASE, 'rate_hz': 50.0, 'start_enabled': True, **overrides}
-        self.node = VisualServoControllerNode(
-            context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        try:
+            self.node = VisualServoControllerNode(
+                context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        except Exception:
+            rclpy.try_shutdown(context=self.context)
+            release_domain_id(domain)
+            raise
         self.feeder = rclpy.create_node('feeder', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         for n in (self.node, self.feeder):
@@ -78,6 +83,7 @@ class Harness:
         self.node.destroy_node()
         self.feeder.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        release_domain_id(self.domain)
 
     def header(self, age: float = 0.0) -> Header:
         stamp = self.feeder.get_clock().now().nanoseconds * 1e-9 - age

@@ -11,7 +11,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from socovs_ros.core.pose import integrate_twist, se3_exp
 from socovs_ros.nodes import conversions as c
 from socovs_ros.nodes.mock_camera_robot import MockCameraRobotNode, TwistIntegrator
-from socovs_ros.tools.demo import private_domain_id, ros_environment
+from socovs_ros.tools.demo import private_domain_id, release_domain_id, ros_environment
 
 TWIST = np.array([0.1, -0.05, 0.2, 0.3, -0.2, 0.5])
 
@@ -78,6 +78,7 @@ def mock(monkeypatch):
     node.destroy_node()
     probe.destroy_node()
     rclpy.try_shutdown(context=context)
+    release_domain_id(domain)
 
 
 def test_mock_publishes_image_camera_info_and_true_pose_with_one_stamp(mock):

@@ -14,7 +14,7 @@ from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, x
 from socovs_ros.nodes import conversions as c
 from socovs_ros.nodes.feature_tracker import FeatureTrackerNode
 from socovs_ros.nodes.targets import dot_target
-from socovs_ros.tools.demo import private_domain_id, ros_environment
+from socovs_ros.tools.demo import private_domain_id, release_domain_id, ros_environment
 from socovs_ros.vision.renderer import render_target
 
 TARGET, SCENARIO = dot_target('case1_general', '')
@@ -23,7 +23,7 @@ RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 class TrackerHarness:
     def __init__(self, monkeypatch, hint):
-        domain = private_domain_id()
+        self.domain = domain = private_domain_id()
         for key, value in ros_environment(domain).items():
             monkeypatch.setenv(key, value)
         self.context = rclpy.Context()
@@ -54,6 +54,7 @@ class TrackerHarness:
         self.node.destroy_node()
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        release_domain_id(self.domain)
 
     def header(self, age=0.0):
         now = self.probe.get_clock().now().nanoseconds * 1e-9

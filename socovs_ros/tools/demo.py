@@ -13,6 +13,7 @@ stderr every few seconds. The processes are stopped on every exit path, Ctrl-C i
 `NodeProcesses` and `LoopRecorder` are also what the integration tests and bench/bench_ros.py use.
 """
 import argparse
+import fcntl
 import itertools
 import json
 import os
@@ -34,6 +35,9 @@ CONTROLLER = 'visual_servo_controller'
 FAILURE_PERSISTENCE_S = 3.0
 PROGRESS_PERIOD_S = 3.0
 _domain_counter = itertools.count()
+#: Lock files that keep two socovs_ros processes of this machine off the same ROS_DOMAIN_ID.
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'socovs_ros_domains'
+_leases: Dict[int, int] = {}       # domain id -> open, locked file descriptor
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -42,8 +46,31 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def private_domain_id() -> int:
-    """A ROS_DOMAIN_ID in 1..101 from this process id and a per-process counter."""
-    return 1 + (os.getpid() * 7 + next(_domain_counter) * 13) % 101
+    """A ROS_DOMAIN_ID in 1..101 that no other socovs_ros user on this machine holds.
+
+    The id is leased with a lock file until `release_domain_id` (or the end of the process).
+    """
+    DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+    start = os.getpid() * 7 + next(_domain_counter) * 13
+    for k in range(101):
+        domain = 1 + (start + k) % 101
+        if domain in _leases:
+            continue
+        fd = os.open(DOMAIN_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _leases[domain] = fd
+        return domain
+    raise RuntimeError('every ROS_DOMAIN_ID in 1..101 is leased by a socovs_ros process')
+
+
+def release_domain_id(domain: int) -> None:
+    fd = _leases.pop(domain, None)
+    if fd is not None:
+        os.close(fd)
 
 
 def ros_environment(domain_id: int) -> Dict[str, str]:
@@ -85,6 +112,7 @@ class NodeProcesses:
                  log_dir: Optional[Path] = None, nodes=NODES):
         self.params_file = Path(params_file)
         self.parameters = parameters
+        self.owns_domain = domain_id is None
         self.domain_id = private_domain_id() if domain_id is None else domain_id
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix='socovs_ros_'))
         self.nodes = tuple(nodes)
@@ -115,7 +143,10 @@ class NodeProcesses:
         return ' | '.join(text[-lines:])
 
     def stop(self, node: Optional[str] = None, timeout: float = 5.0) -> None:
-        """SIGINT each process group, then SIGKILL what is still alive after `timeout`."""
+        """SIGINT each process group, then SIGKILL what is still alive after `timeout`.
+
+        Stopping them all also gives back the domain id leased at construction.
+        """
         names = [node] if node else list(self.processes)
         for name in names:
             _signal_group(self.processes[name], signal.SIGINT)
@@ -127,6 +158,8 @@ class NodeProcesses:
             except subprocess.TimeoutExpired:
                 _signal_group(process, signal.SIGKILL)
                 process.wait()
+        if node is None and self.owns_domain:
+            release_domain_id(self.domain_id)
 
     def __enter__(self) -> 'NodeProcesses':
         self.start()
@@ -158,7 +191,7 @@ class LoopRecorder:
         from socovs_ros.nodes import conversions as c
 
         self._rclpy, self._c = rclpy, c
-        os.environ.update(ros_environment(domain_id))
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # read by the middleware at init
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('socovs_loop_recorder', context=self.context)

@@ -377,3 +377,13 @@ def test_a_pitch_of_90_degrees_is_singular():
     out = controller.compute(_measurement(camera_pose=T))
     assert out.status == 'singular' and np.array_equal(out.twist, np.zeros(6))
     assert set(CONTROL_STATUSES) >= {'singular', 'bad_input', 'infeasible', 'solver_failed', 'ok'}
+
+
+def test_servoing_on_past_convergence_with_bounds_and_limits_never_fails():
+    """Near the goal the scaled visibility and velocity bounds must stay finite (no DualInfeasible)."""
+    controller = soco(error_reduction_rate=0.95, image_bounds=(10.0, 10.0, 500.0, 500.0),
+                      linear_velocity_limit=0.5, angular_velocity_limit=1.0)
+    run = closed_loop(controller, GENERAL_START, ticks=1500, tol_px=-1.0, stop_on_failure=False)
+    statuses = [out.status for out in run.outputs]
+    assert len(statuses) == 1500 and set(statuses) == {'ok'}, {s: statuses.count(s) for s in set(statuses)}
+    assert run.final_feature_error() < 1e-6

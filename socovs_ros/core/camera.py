@@ -52,13 +52,11 @@ class PinholeCamera:
 
     def normalized_to_pixel(self, xy: np.ndarray) -> np.ndarray:
         """Undistorted normalised coordinates (n, 2) to pixels (n, 2), without distortion."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return np.column_stack((self.fx * xy[:, 0] + self.cx, self.fy * xy[:, 1] + self.cy))
+        return np.asarray(xy, dtype=float).reshape(-1, 2) * (self.fx, self.fy) + (self.cx, self.cy)
 
     def pixel_to_normalized(self, uv: np.ndarray) -> np.ndarray:
         """Undistorted pixels (n, 2) to normalised coordinates (n, 2)."""
-        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-        return np.column_stack(((uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy))
+        return (np.asarray(uv, dtype=float).reshape(-1, 2) - (self.cx, self.cy)) / (self.fx, self.fy)
 
     def distort_normalized(self, xy: np.ndarray) -> np.ndarray:
         """Apply plumb_bob distortion to normalised coordinates (n, 2)."""

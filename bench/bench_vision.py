@@ -62,38 +62,48 @@ def baseline(image: np.ndarray):
 
 
 def timed(call, data: np.ndarray, *args) -> tuple:
-    """(milliseconds, result) of call(copy of data, *args): every timed call starts from a frame
-    freshly copied into memory (as a ROS node's from its message), none from one left in the cache by
-    the call before."""
+    """(wall-clock ms, CPU ms of the process, result) of call(copy of data, *args): every timed call
+    starts from data freshly copied into memory (as a ROS node's frame from its message), none from
+    a frame left in the cache by the call before. CPU time leaves out the waits for a core that the
+    other jobs on a shared machine add to the wall-clock time."""
     data = data.copy()
-    start = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     result = call(data, *args)
-    return (time.perf_counter() - start) * 1e3, result
+    return (time.perf_counter() - wall) * 1e3, (time.process_time() - cpu) * 1e3, result
 
 
 def speed(camera: PinholeCamera, target: DotTarget, frames: int) -> dict:
+    """{contender: (wall median, wall p99, CPU median) ms}, and the frames on which the tracker failed."""
     poses = list(sequence(frames))
     rendered = [render_target(camera, target, T, OPTIONS) for T in poses]
     fresh, tracker = DotTracker(target, camera), DotTracker(target, camera)
-    times = {'baseline': [], 'full': [], 'tracking': [], 'pose': [], 'render': []}
+    times = {name: ([], []) for name in ('baseline', 'full', 'tracking', 'pose', 'render')}
+
+    def record(name: str, timing: tuple):
+        times[name][0].append(timing[0])
+        times[name][1].append(timing[1])
+        return timing[2]
+
     failures, previous = 0, None
     for frame, T in zip(rendered, poses):
-        times['baseline'].append(timed(baseline, frame.image)[0])
         fresh.reset()
-        elapsed, full = timed(fresh.process, frame.image)
-        times['full'].append(elapsed)
-        elapsed, tracked = timed(tracker.process, frame.image)
-        times['tracking'].append(elapsed)
+        record('baseline', timed(baseline, frame.image))
+        full = record('full', timed(fresh.process, frame.image))
+        tracked = record('tracking', timed(tracker.process, frame.image))
+        record('render', timed(_render, frame.image, camera, target, T))
         failures += (full.status != 'ok') + (tracked.status != 'ok')
         if previous is not None and tracked.status == 'ok':
-            times['pose'].append(timed(refine_pose, tracked.points_px, target.points, camera, previous)[0])
+            record('pose', timed(refine_pose, tracked.points_px, target.points, camera, previous))
         previous = tracked.pose.T_camera_target if tracked.pose is not None else None
-        start = time.perf_counter()
-        render_target(camera, target, T, OPTIONS)
-        times['render'].append((time.perf_counter() - start) * 1e3)
-    stats = {name: (float(np.median(v)), float(np.percentile(v, 99))) for name, v in times.items()}
+    stats = {name: (float(np.median(wall)), float(np.percentile(wall, 99)), float(np.median(cpu)))
+             for name, (wall, cpu) in times.items()}
     stats['failures'] = failures
     return stats
+
+
+def _render(_image, camera, target, T):
+    """The renderer's frame for T (the image argument only keeps the timed calls alike)."""
+    return render_target(camera, target, T, OPTIONS)
 
 
 def bias_table() -> list:
@@ -154,27 +164,34 @@ def run():
     lines = ['## Vision front end', '',
              f'{FRAMES} rendered frames of the paper\'s target at 0.2-0.22 m (tilt up to 30°, noise σ 3, '
              '30 % lighting gradient), mono8, the same frames for every column, each call timed on a fresh '
-             'copy of the frame (ms, median and p99; the 1280x1024 row on a third as many). Baseline: Otsu '
-             'threshold + external contours + their moments, pixel-level centroids of every blob, nothing '
-             'else. Tracker: shape filters, sub-pixel centroids on background-subtracted patches, order, '
-             'pose and perspective-bias correction; tracking reads only the windows around the predicted '
-             'dots.', '',
+             'copy of the frame; ms: wall-clock median / CPU-time median (p99 wall-clock); the 1280x1024 '
+             'row on a third as many frames. Baseline: Otsu threshold + external contours + their moments, '
+             'pixel-level centroids of every blob, nothing else. Tracker: shape filters, sub-pixel centroids '
+             'on background-subtracted patches, order, pose and perspective-bias correction; tracking reads '
+             'only the windows around the predicted dots.', '',
              '| image | baseline findContours+moments | full detection + pose | tracking (windows) + pose | '
              'of which refine_pose | tracking / baseline | render (mock camera) | failures |',
              '|---|---|---|---|---|---|---|---|']
+
+    def cell(stats: tuple) -> str:
+        return f'{stats[0]:.3f} / {stats[2]:.3f} (p99 {stats[1]:.2f})'
+
     for name, s in results.items():
-        ratio = s['tracking'][0] / s['baseline'][0]
-        lines.append(f'| {name} | {s["baseline"][0]:.3f} (p99 {s["baseline"][1]:.3f}) | '
-                     f'{s["full"][0]:.3f} (p99 {s["full"][1]:.3f}) | {s["tracking"][0]:.3f} '
-                     f'(p99 {s["tracking"][1]:.3f}) | {s["pose"][0]:.3f} | {ratio:.2f}x | '
-                     f'{s["render"][0]:.2f} (p99 {s["render"][1]:.2f}) | {s["failures"]} |')
-    small = results['640x480']
-    ratio_ok = small['tracking'][0] <= TRACKING_RATIO_TARGET * small['baseline'][0]
-    full_ok = small['full'][0] <= FULL_DETECTION_TARGET_MS
-    ok = ratio_ok and full_ok and all(s['failures'] == 0 for s in results.values())
-    lines += ['', f'Targets at 640x480: tracking ≤ {TRACKING_RATIO_TARGET}x baseline: '
-              f'{"met" if ratio_ok else "NOT met"}; full detection ≤ {FULL_DETECTION_TARGET_MS} ms: '
-              f'{"met" if full_ok else "NOT met"}.', '',
+        ratios = s['tracking'][0] / s['baseline'][0], s['tracking'][2] / s['baseline'][2]
+        lines.append(f'| {name} | {cell(s["baseline"])} | {cell(s["full"])} | {cell(s["tracking"])} | '
+                     f'{s["pose"][0]:.3f} / {s["pose"][2]:.3f} | {ratios[0]:.2f}x / {ratios[1]:.2f}x | '
+                     f'{cell(s["render"])} | {s["failures"]} |')
+    small, verdicts = results['640x480'], []
+    lines.append('')
+    for clock, k in (('wall-clock', 0), ('CPU-time', 2)):
+        ratio_ok = small['tracking'][k] <= TRACKING_RATIO_TARGET * small['baseline'][k]
+        full_ok = small['full'][k] <= FULL_DETECTION_TARGET_MS
+        verdicts.append(ratio_ok and full_ok)
+        lines.append(f'Targets at 640x480, {clock} medians: tracking ≤ {TRACKING_RATIO_TARGET}x baseline: '
+                     f'{"met" if ratio_ok else "NOT met"}; full detection ≤ {FULL_DETECTION_TARGET_MS} ms: '
+                     f'{"met" if full_ok else "NOT met"}.')
+    ok = verdicts[0] and all(s['failures'] == 0 for s in results.values())     # judged on wall-clock time
+    lines += ['',
               'Centre error against the projected dot centres (RMS px, no noise); raw centroid = the '
               'ellipse centre:', '',
               '| distance m | tilt ° | raw centroid | bias removed | views |', '|---|---|---|---|---|']

@@ -42,6 +42,8 @@ IMAGE_ENCODINGS = ('mono8', 'bgr8', 'rgb8')
 MAX_POINTS_FOR_ORDER_SEARCH = 5
 #: The dot's interior level is fitted by a plane over a disc at least this wide, else by a constant.
 MIN_PLANE_RADIUS_PX = 3
+#: Measurement stencils kept for reuse (a 40 px dot's takes about 0.1 MB).
+STENCIL_CACHE_BYTES = 16 * 2 ** 20
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-12)
 
 
@@ -126,7 +128,7 @@ class DotTracker:
         self.camera = camera
         edge = 2 * self.options.edge_px + 1
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (edge, edge))
-        self._stencils = {}
+        self._stencils, self._stencil_bytes = {}, 0
         self.reset()
 
     def set_camera(self, camera: PinholeCamera):
@@ -367,12 +369,16 @@ class DotTracker:
         return None
 
     def _stencil(self, r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
-        """The measurement stencil of these radii in images of this width; cached (the last 32 used)."""
+        """The measurement stencil of these radii in images of this width; the ones used last are
+        kept, up to STENCIL_CACHE_BYTES."""
         key = (r_weight, r_inner, R, width)
-        stencil = self._stencils.pop(key, None) or _Stencil.of(r_weight, r_inner, R, width)
-        self._stencils[key] = stencil
-        if len(self._stencils) > 32:
-            del self._stencils[next(iter(self._stencils))]
+        stencil = self._stencils.pop(key, None)
+        if stencil is None:
+            stencil = _Stencil.of(r_weight, r_inner, R, width)
+            self._stencil_bytes += stencil.nbytes
+        self._stencils[key] = stencil            # the dict keeps them in the order of their last use
+        while self._stencil_bytes > STENCIL_CACHE_BYTES and len(self._stencils) > 1:
+            self._stencil_bytes -= self._stencils.pop(next(iter(self._stencils))).nbytes
         return stencil
 
     def _partial_fit(self, stencil: '_Stencil', values: np.ndarray, cx: int, cy: int,
@@ -403,7 +409,7 @@ class DotTracker:
         """Each dot measured around its predicted position (its search window); None when it is not
         there, or when another dot is so close that the windows overlap (then the whole frame is searched)."""
         o = self.options
-        gates = _gates(predicted).tolist()
+        gates = _gates(predicted)
         axes = self._axes if np.isfinite(self._axes).all() else \
             np.where(np.isfinite(self._axes), self._axes, np.nanmax(self._axes, axis=0))
         largest = float(axes[:, 0].max())
@@ -491,7 +497,7 @@ class DotTracker:
     def _error_limit(self, points: np.ndarray) -> float:
         """Largest acceptable RMS reprojection error (px) for these image points."""
         centred = points - points.sum(axis=0) / len(points)
-        return self.options.max_reprojection_error * float(np.sqrt((centred * centred).sum() / len(points)))
+        return self.options.max_reprojection_error * math.sqrt(np.vdot(centred, centred) / len(points))
 
     def _size_tolerance(self) -> float:
         d = np.sort(self.target.dot_diameters)
@@ -509,12 +515,13 @@ class DotTracker:
     def _predict(self) -> np.ndarray:
         """Where the dots should be now: constant velocity; lost dots from the pose or the found dots."""
         predicted = self._last_px + self._velocity
+        if np.isfinite(predicted).all():
+            return predicted
         missing = ~np.all(np.isfinite(predicted), axis=1)
-        if missing.any():
-            if self._pose is not None:
-                predicted[missing] = self.project(self._pose)[missing]
-            elif self.target.planar:
-                predicted[missing] = self._affine_prediction(predicted, ~missing)[missing]
+        if self._pose is not None:
+            predicted[missing] = self.project(self._pose)[missing]
+        elif self.target.planar:
+            predicted[missing] = self._affine_prediction(predicted, ~missing)[missing]
         return predicted
 
     def _affine_prediction(self, predicted: np.ndarray, found: np.ndarray) -> np.ndarray:
@@ -536,7 +543,7 @@ class DotTracker:
     def _undistort(self, image_px: np.ndarray, with_area_scale: bool = False):
         """Undistorted pixels of distorted ones (n, 2); optionally the local area scale of the mapping."""
         if not self.camera.has_distortion:
-            return image_px.copy(), np.ones(len(image_px))
+            return image_px.copy(), np.ones(len(image_px)) if with_area_scale else None
         K, D = self.camera.matrix, np.asarray(self.camera.distortion)
         pts = image_px if not with_area_scale else np.concatenate(
             (image_px, image_px + [1.0, 0.0], image_px + [0.0, 1.0]))
@@ -611,9 +618,13 @@ class _Stencil:
     fit: np.ndarray       # (6, n_fit): @ values[:n_fit] = background plane (a, b, c), foreground plane
     moments: np.ndarray   # (6, N - n_ring): 1, u, v, u², uv, v² over the weight disc
 
+    @property
+    def nbytes(self) -> int:
+        return self.u.nbytes + self.v.nbytes + self.offsets.nbytes + self.fit.nbytes + self.moments.nbytes
+
     @staticmethod
     def of(r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
-        side = np.arange(-R, R + 1)
+        side = np.arange(-R, R + 1, dtype=np.int32)
         u, v = np.tile(side, 2 * R + 1), np.repeat(side, 2 * R + 1)
         r2 = u * u + v * v
         inner, weight = r2 <= r_inner ** 2, r2 <= r_weight ** 2
@@ -628,7 +639,7 @@ class _Stencil:
         uw, vw = u[n_ring:].astype(np.float32), v[n_ring:].astype(np.float32)
         moments = np.stack((np.ones_like(uw), uw, vw, uw * uw, uw * vw, vw * vw))
         return _Stencil(R, inner_planar, n_ring, n_inner, n_ring + n_inner, u, v,
-                        (v * width + u).astype(np.intp), fit, moments)
+                        v.astype(np.intp) * width + u, fit, moments)
 
 
 def _plane_fit(u: np.ndarray, v: np.ndarray, planar: bool = True) -> Optional[np.ndarray]:
@@ -649,13 +660,16 @@ def _is_integer(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
-def _gates(predicted: np.ndarray) -> np.ndarray:
+def _gates(predicted: np.ndarray) -> list:
     """Half the distance from each predicted dot to its nearest neighbour: a blob within it is unique
-    (inf for a dot without a finite prediction or neighbour)."""
-    d = predicted[:, None, :] - predicted[None, :, :]
-    squared = (d * d).sum(axis=2)
-    np.fill_diagonal(squared, np.inf)
-    return 0.5 * np.sqrt(np.fmin.reduce(squared, axis=1))     # fmin ignores the NaN of lost dots
+    (inf for a dot without a finite prediction or neighbour). A few points: plain Python."""
+    points = predicted.tolist()
+    gates = []
+    for i, (x, y) in enumerate(points):
+        distances = [math.hypot(u - x, v - y) for j, (u, v) in enumerate(points) if j != i]
+        finite = [d for d in distances if math.isfinite(d)]     # NaN: this dot or the other one is lost
+        gates.append(0.5 * min(finite) if finite else math.inf)
+    return gates
 
 
 def _ms(start: float) -> float:

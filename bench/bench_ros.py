@@ -111,7 +111,7 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
     memory = {name: [] for name in processes.nodes}
     try:
         processes.start()
-        if not recorder.spin_until(lambda: recorder.state() is not None and bool(recorder.features), 30.0):
+        if not recorder.spin_until(recorder.ready, 30.0):
             raise RuntimeError(f'the loop did not start (logs in {processes.log_dir})')
         recorder.enable(True)
         recorder.spin(WARM_UP_S)

@@ -212,8 +212,10 @@ def test_a_bad_override_at_start_up_is_a_one_line_config_error(monkeypatch):
 # ------------------------------------------------------------------------------------------ safety
 def test_no_motion_until_enabled_then_servoing_then_disabled_stops(harness):
     h = harness(start_enabled=False)
+    h.spin(0.2)
+    assert h.state() == 'disabled' and h.values()['reason'] == 'no camera_info yet'
     h.feed(START, 0.3)
-    assert h.state() == 'disabled' and h.twists == []
+    assert h.state() == 'disabled' and h.values()['reason'] == '' and h.twists == []
     assert h.call(h.enable_client, SetBool.Request(data=True)).success
     h.feed(START, 0.3)
     assert h.state() == 'servoing'

@@ -31,7 +31,7 @@ class Loop:
 
     def wait_for_data(self):
         rec = self.recorder
-        ok = rec.spin_until(lambda: rec.state() is not None and bool(rec.features) and bool(rec.poses), 30.0)
+        ok = rec.spin_until(rec.ready, 30.0)
         assert ok, {n: self.processes.log_tail(n) for n in self.processes.nodes}
 
     def servo(self, timeout=SERVO_TIMEOUT_S):
@@ -103,8 +103,8 @@ def test_live_parameters_change_the_convergence_rate_and_bad_ones_are_rejected(l
         rec.spin(0.3)
         start = len(rec.statuses)
         rec.spin(seconds)
-        samples = [(t, float(v['feature_error_max_px'])) for t, state, v in rec.statuses[start:]
-                   if state == 'servoing']
+        samples = [(float(v['features_stamp']), float(v['feature_error_max_px']))
+                   for _, state, v in rec.statuses[start:] if state == 'servoing']
         t, e = np.array(samples).T
         return -np.polyfit(t, np.log(e), 1)[0]
 
@@ -126,16 +126,16 @@ def test_disabling_stops_motion_and_a_dead_camera_commands_zero_within_the_featu
     run.wait_for_data()
     rec, processes = run.recorder, run.processes
     assert rec.enable(True)
-    rec.spin(1.0)
-    assert rec.state() == 'servoing', rec.statuses[-1]
+    assert rec.spin_until(lambda: rec.state() == 'servoing', 10.0), rec.statuses[-1]
+    rec.spin(0.5)
     assert rec.enable(False)
     rec.spin(0.5)
     assert rec.state() == 'disabled', rec.statuses[-1]
     still = [T for t, T in sorted(rec.poses, key=lambda p: p[0])[-5:]]
     assert all(np.array_equal(T, still[0]) for T in still), 'the arm still moves after ~/enable false'
     assert rec.enable(True)
-    rec.spin(1.0)
-    assert rec.state() == 'servoing', rec.statuses[-1]
+    assert rec.spin_until(lambda: rec.state() == 'servoing', 10.0), rec.statuses[-1]
+    rec.spin(0.5)
     processes.stop('mock_camera_robot')            # the camera (and the arm) die
     last_image = max(t for t, _ in rec.features)
     rec.spin(1.0)

@@ -341,13 +341,13 @@ class VisualServoControllerNode(Node):
         """One control step: decide the state, command a twist (zero unless servoing), report."""
         now = self._now()
         self.tick_count += 1
-        if not self.enabled:
-            self._report('disabled', '', None, now)
-            return
-        twist = np.zeros(6)
         problem = self._data_problem(now)
         if self.goal is None and not problem:
             problem = 'no goal: set scenario or desired_pose, or call ~/capture_goal'
+        if not self.enabled:   # the reason says whether servoing could start
+            self._report('disabled', problem, None, now)
+            return
+        twist = np.zeros(6)
         if problem:
             waiting = self.camera is None or self.measurement is None or self.goal is None
             self._report('waiting' if waiting else 'lost', problem, twist, now)

@@ -261,6 +261,11 @@ class LoopRecorder:
     def state(self) -> Optional[str]:
         return self.statuses[-1][1] if self.statuses else None
 
+    def ready(self) -> bool:
+        """Images, features and a controller that reports no missing input (camera_info, goal, ...)."""
+        return bool(self.statuses) and self.statuses[-1][2].get('reason') == '' and bool(self.features) \
+            and bool(self.poses)
+
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
@@ -337,10 +342,8 @@ def build_trajectory(recorder: LoopRecorder, scenario, start: float = -np.inf):
 def run_loop(recorder: LoopRecorder, processes: NodeProcesses, timeout: float,
              progress=None, start_timeout: float = 30.0) -> tuple:
     """Enable the controller once it reports, servo until converged; (status, reason, servo seconds)."""
-    def data_flowing():
-        return recorder.state() is not None and bool(recorder.features) and bool(recorder.poses)
-
-    if not recorder.spin_until(lambda: data_flowing() or processes.dead(), start_timeout) or processes.dead():
+    started = recorder.spin_until(lambda: recorder.ready() or bool(processes.dead()), start_timeout)
+    if not started or processes.dead():
         return 'failed', _start_problem(recorder, processes), 0.0
     recorder.enabled_at = time.time()
     if not recorder.enable(True):
@@ -377,6 +380,8 @@ def _start_problem(recorder: LoopRecorder, processes: NodeProcesses) -> str:
     received = (('controller status', recorder.statuses), ('features', recorder.features),
                 ('camera poses', recorder.poses))
     missing = [what for what, got in received if not got]
+    if not missing:
+        return f'the controller is not ready: {recorder.statuses[-1][2].get("reason")}'
     return f'no {", ".join(missing)} within the start timeout (logs in {processes.log_dir})'
 
 

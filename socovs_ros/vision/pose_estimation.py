@@ -21,8 +21,9 @@ POSE_METHODS = ('auto', 'ippe', 'homography', 'sqpnp', 'iterative')
 #: IPPE's two solutions count as equally good (then continuity decides) when the second one's RMS
 #: reprojection error is below 2 × the first one's + this many pixels.
 IPPE_AMBIGUITY_PX = 0.1
-#: Pose refinement stops after a step that moves the image points by less than this (RMS, pixels) ...
-REFINE_STEP_PX = 0.01
+#: Pose refinement stops when the steps still to come would move the image points by less than this
+#: (RMS, pixels; estimated from the shrinking of the last two steps) ...
+REFINE_REMAINING_PX = 1e-3
 #: ... or after this many tries.
 MAX_REFINE_STEPS = 10
 
@@ -103,16 +104,17 @@ def _refine(T: np.ndarray, model, image, camera):
 
     Steps of (rvec, tvec) from the Gauss-Newton normal equations (cv2.projectPoints gives the
     residual and its Jacobian in one call), damped by λ diag(JᵀJ): λ starts at 0 and grows tenfold
-    whenever a step would not lower the error (the step is then not taken). Stops after a step that
-    moves the image points by less than REFINE_STEP_PX RMS (the next would move them by about its
-    square over their spread), or after MAX_REFINE_STEPS tries.
+    whenever a step would not lower the error (the step is then not taken). Stops when the steps
+    still to come would move the image points by less than REFINE_REMAINING_PX RMS: m²/(m' - m) for
+    a step moving them by m after one moving them by m' (geometric convergence at the rate m/m'), or
+    after MAX_REFINE_STEPS tries.
     """
     K, n = camera.matrix, len(model)
     rvec, tvec = cv2.Rodrigues(T[:3, :3])[0][:, 0], T[:3, 3].copy()
     observed = image.ravel()                                   # u0, v0, u1, v1, ...
     projected, jacobian = cv2.projectPoints(model, rvec, tvec, K, None)
     residual = projected.ravel() - observed
-    cost, damping, normal = float(residual @ residual), 0.0, None
+    cost, damping, normal, motion = float(residual @ residual), 0.0, None, None
     for _ in range(MAX_REFINE_STEPS):
         if normal is None:
             J = jacobian[:, :6]                                # d(residual)/d(rvec, tvec)
@@ -131,7 +133,12 @@ def _refine(T: np.ndarray, model, image, camera):
             continue
         rvec, tvec, residual, cost = candidate_r, candidate_t, candidate, candidate_cost
         jacobian, damping, normal = candidate_jacobian, 0.1 * damping, None
-        if -(step @ gradient) < n * REFINE_STEP_PX ** 2:      # |J step|² when undamped
+        last, motion = motion, math.sqrt(max(-(step @ gradient), 0.0) / n)   # -step·gradient = |J step|²
+        if last is None:
+            remaining = motion                                # no rate yet: as much again
+        else:
+            remaining = motion * motion / (last - motion) if motion < last else math.inf
+        if remaining < REFINE_REMAINING_PX:
             break
     R = cv2.Rodrigues(rvec)[0]
     return transform(R, tvec), model @ R[2] + tvec[2], math.sqrt(cost / n)

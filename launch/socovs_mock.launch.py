@@ -14,6 +14,10 @@ from launch_ros.actions import Node
 
 
 def nodes(context):
+    import tempfile
+
+    import yaml
+
     from socovs_ros.core.scenario import load_scenario
     from socovs_ros.nodes.runtime import config_dir, resolve_case
     from socovs_ros.tools.demo import loop_parameters
@@ -22,14 +26,18 @@ def nodes(context):
     enabled = LaunchConfiguration('start_enabled').perform(context).lower() in ('true', '1')
     overrides = loop_parameters(path, load_scenario(path), LaunchConfiguration('method').perform(context),
                                 {'start_enabled': enabled})
-    params_file = str(config_dir() / 'mock_demo.yaml')
+    # node-specific sections in a second file: they win over config/mock_demo.yaml's (a dict given to
+    # launch_ros may be written under /**, which loses against a node's own section)
+    with tempfile.NamedTemporaryFile('w', prefix='socovs_mock_', suffix='.yaml', delete=False) as case_file:
+        yaml.safe_dump({name: {'ros__parameters': values} for name, values in overrides.items()}, case_file)
+    params = [str(config_dir() / 'mock_demo.yaml'), case_file.name]
     return [
         Node(package='socovs_ros', executable='mock_camera_robot', name='mock_camera_robot', output='screen',
-             parameters=[params_file, overrides['mock_camera_robot']]),
+             parameters=params),
         Node(package='socovs_ros', executable='feature_tracker', name='feature_tracker', output='screen',
-             parameters=[params_file, overrides['feature_tracker']]),
+             parameters=params),
         Node(package='socovs_ros', executable='visual_servo_controller', name='visual_servo_controller',
-             output='screen', parameters=[params_file, overrides['visual_servo_controller']]),
+             output='screen', parameters=params),
     ]
 
 

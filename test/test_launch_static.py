@@ -59,7 +59,7 @@ def test_launch_arguments_default_to_existing_cases_and_methods():
 def test_named_files_and_imported_functions_exist():
     strings = [n.value for n in ast.walk(TREE) if isinstance(n, ast.Constant) and isinstance(n.value, str)]
     for constant in strings:
-        if constant.endswith('.yaml'):
+        if re.fullmatch(r'[\w/]+\.yaml', constant):
             assert (ROOT / 'config' / constant).is_file(), constant
     for node in ast.walk(TREE):
         if isinstance(node, ast.ImportFrom) and node.module.startswith('socovs_ros'):

@@ -89,7 +89,7 @@ class FeatureTrackerNode(Node):
             self.guard.reject('image', 'no valid camera_info yet')
             return
         result = self.tracker.process(image, msg.encoding, pose_hint=None if self.tracking else self.prior)
-        lost = [int(i) for i in np.flatnonzero(~np.all(np.isfinite(result.points_px), axis=1))]
+        lost = [int(i) for i in np.flatnonzero(result.lost)]
         ok = result.pose is not None and not lost and result.status == 'ok'
         values = {'stamp': f'{stamp:.9f}', 'received': f'{now:.9f}', 'reason': result.reason,
                   'tracked': len(self.target.points) - len(lost),

@@ -179,7 +179,7 @@ class VisualServoControllerNode(Node):
         self.captured_goal: Optional[ServoGoal] = None
         self.camera_frame = ''
         self.tracker_lost = None           # (stamp, reason) of the newest 'lost' tracker status
-        self.state, self.reason = 'disabled' if not self.enabled else 'waiting', ''
+        self.state = 'disabled' if not self.enabled else 'waiting'
         self.tick_count, self.timer, self.settings = 0, None, None
         self.last_errors = (math.nan,) * 4
         self.last_solve_time_us = math.nan
@@ -399,7 +399,7 @@ class VisualServoControllerNode(Node):
         changed = state != self.state
         if changed and state in ('lost', 'fault'):
             self.get_logger().warning(f'{state}: {reason}')
-        self.state, self.reason = state, reason
+        self.state = state
         values = {
             'reason': reason, 'method': self.settings.config.method, 'tick': self.tick_count,
             'lambda': self.settings.config.error_reduction_rate, 'alpha': _alpha(self.controller),

@@ -1,0 +1,82 @@
+"""launch/socovs_mock.launch.py run with stand-ins for launch/launch_ros (not in the PyPI wheels): the
+parameter files it hands each node, used the way launch uses them, give the node the case's values."""
+import importlib.util
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import yaml
+
+from socovs_ros.tools.demo import LoopRecorder, private_domain_id, release_domain_id, ros_environment
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def fake_launch_modules(monkeypatch):
+    def record(kind):
+        return lambda *args, **kwargs: (kind, args, kwargs)
+
+    modules = {name: types.ModuleType(name) for name in
+               ('launch', 'launch.actions', 'launch.substitutions', 'launch_ros', 'launch_ros.actions')}
+    modules['launch'].LaunchDescription = lambda actions: actions
+    modules['launch.actions'].DeclareLaunchArgument = record('argument')
+    modules['launch.actions'].OpaqueFunction = record('opaque')
+    modules['launch_ros.actions'].Node = record('node')
+
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+
+    modules['launch.substitutions'].LaunchConfiguration = LaunchConfiguration
+    for name, module in modules.items():
+        monkeypatch.setitem(sys.modules, name, module)
+
+
+def launched_nodes(monkeypatch, **arguments):
+    fake_launch_modules(monkeypatch)
+    launch_file = ROOT / 'launch' / 'socovs_mock.launch.py'
+    spec = importlib.util.spec_from_file_location('socovs_mock_launch', launch_file)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    actions = module.generate_launch_description()
+    defaults = {a[1][0]: a[2]['default_value'] for a in actions if a[0] == 'argument'}
+    opaque = next(a for a in actions if a[0] == 'opaque')
+    return {kwargs['name']: kwargs for _, _, kwargs in opaque[2]['function']({**defaults, **arguments})}
+
+
+def test_launch_hands_every_node_the_demo_file_then_its_case_section(monkeypatch):
+    nodes = launched_nodes(monkeypatch, case='exp3_rot60', method='ibvs')
+    assert set(nodes) == {'mock_camera_robot', 'feature_tracker', 'visual_servo_controller'}
+    for name, node in nodes.items():
+        demo_file, case_file = node['parameters']
+        assert Path(demo_file) == ROOT / 'config' / 'mock_demo.yaml'
+        section = yaml.safe_load(Path(case_file).read_text())[name]['ros__parameters']
+        assert section['scenario'].endswith('exp3_rot60.yaml')
+    controller = yaml.safe_load(Path(nodes['visual_servo_controller']['parameters'][1]).read_text())
+    assert controller['visual_servo_controller']['ros__parameters']['method'] == 'ibvs'
+    assert controller['visual_servo_controller']['ros__parameters']['start_enabled'] is True
+
+
+def test_the_case_file_wins_over_the_demo_file_in_a_running_node(monkeypatch):
+    params = launched_nodes(monkeypatch, case='case3_rot180', method='pbvs',
+                            start_enabled='false')['visual_servo_controller']['parameters']
+    domain = private_domain_id()
+    command = [str(Path(sys.executable).parent / 'visual_servo_controller'), '--ros-args']
+    for path in params:     # what launch_ros passes for parameters=[file, file]
+        command += ['--params-file', path]
+    node = subprocess.Popen(command, env=ros_environment(domain), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    recorder = LoopRecorder(domain)
+    try:
+        assert recorder.spin_until(lambda: recorder.state() is not None, 30.0)
+        values = recorder.statuses[-1][2]
+        assert recorder.state() == 'disabled' and values['method'] == 'pbvs'   # mock_demo.yaml says soco
+    finally:
+        node.terminate()
+        node.wait(10)
+        recorder.close()
+        release_domain_id(domain)

@@ -174,20 +174,20 @@ def estimate_pose(points_px: np.ndarray, target_points: np.ndarray, camera: Pinh
     for T in _candidates(model, image, camera, method, previous):
         depths, error = _evaluate(T, model, image, camera)
         if np.all(depths > 0):
-            candidates.append((error, T))
+            candidates.append(PoseEstimate(T, depths, error))
     if not candidates:
         return None
-    candidates.sort(key=lambda c: c[0])
-    best = candidates[0][1]
+    candidates.sort(key=lambda c: c.reprojection_error_px)
+    best = candidates[0]
     if previous is not None and len(candidates) > 1 and \
-            candidates[1][0] < 2.0 * candidates[0][0] + IPPE_AMBIGUITY_PX:
+            candidates[1].reprojection_error_px < 2.0 * best.reprojection_error_px + IPPE_AMBIGUITY_PX:
         # both reproject about equally well: keep the solution continuous with the previous pose
-        second = candidates[1][1]
-        change = [np.linalg.norm(theta_u(previous[:3, :3].T @ T[:3, :3])) for T in (best, second)]
-        best = best if change[0] <= change[1] else second
+        change = [np.linalg.norm(theta_u(previous[:3, :3].T @ c.T_camera_target[:3, :3]))
+                  for c in candidates[:2]]
+        best = candidates[0] if change[0] <= change[1] else candidates[1]
     if refine and method != 'homography':
-        return PoseEstimate(*_refine(best, model, image, camera))
-    return PoseEstimate(best, *_evaluate(best, model, image, camera))
+        return PoseEstimate(*_refine(best.T_camera_target, model, image, camera))
+    return best
 
 
 def refine_pose(points_px: np.ndarray, target_points: np.ndarray, camera: PinholeCamera,

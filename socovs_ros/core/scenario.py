@@ -4,7 +4,6 @@
 ConfigError with one line naming the field for anything malformed. Poses are 4x4 `T_target_camera`
 (camera optical frame in the target frame); rpy_deg = [roll, pitch, yaw], R = Rz(yaw)·Ry(pitch)·Rx(roll).
 """
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence, Tuple
@@ -13,6 +12,7 @@ import numpy as np
 import yaml
 
 from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.config_file import parse_yaml, read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, transform_points
 from socovs_ros.core.servo import ControllerConfig
@@ -27,25 +27,6 @@ CONTROLLER_KEYS = {'method': 'method', 'lambda': 'error_reduction_rate', 'alpha'
                    'feature_weight': 'feature_weight', 'depth_mode': 'depth_mode',
                    'pbvs_rotation': 'pbvs_rotation', 'axis_mask': 'axis_mask'}
 POLARITIES = ('dark_on_light', 'light_on_dark')
-
-
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads YAML 1.2 floats such as 1e-3 (PyYAML's YAML 1.1 reads them as strings)."""
-
-
-_Loader.add_implicit_resolver(
-    'tag:yaml.org,2002:float',
-    re.compile(r'''^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-                |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-                |[-+]?\.(?:inf|Inf|INF)
-                |\.(?:nan|NaN|NAN))$''', re.X),
-    list('-+0123456789.'))
-
-
-def parse_yaml(text: str):
-    """YAML to Python with the scenario loader."""
-    return yaml.load(text, Loader=_Loader)
 
 
 @dataclass(frozen=True)
@@ -80,18 +61,7 @@ class Scenario:
 def load_scenario(path, overrides: Sequence[str] = ()) -> Scenario:
     """Read a scenario YAML file and apply `key.sub=value` overrides (YAML scalars)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f'{path}: cannot read ({exc.strerror})') from None
-    try:
-        data = parse_yaml(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}' if mark is not None else ''
-        raise ConfigError(f'{path}: not valid YAML{where}') from None
-    if not isinstance(data, dict):
-        raise ConfigError(f'{path}: expected a mapping of scenario keys at the top level')
+    data = read_yaml_mapping(path, 'scenario file (camera, target_points, desired_pose, ...)')
     for override in overrides:
         apply_override(data, override)
     return scenario_from_dict(data, default_name=path.stem)

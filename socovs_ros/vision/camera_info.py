@@ -6,9 +6,9 @@ camera is assumed: the intrinsics are K and the plumb_bob coefficients; R and P 
 only.
 """
 import numpy as np
-import yaml
 
 from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.config_file import read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
 
 DISTORTION_MODELS = ('plumb_bob', 'none', '')
@@ -58,15 +58,7 @@ def _matrix(data: dict, key: str, shape: tuple, where: str, required: bool = Tru
 
 def load_camera_info(path) -> PinholeCamera:
     """Read a ROS camera_calibration YAML file; ConfigError with one line naming the bad field."""
-    try:
-        with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
-    except OSError as error:
-        raise ConfigError(f'{path}: cannot read camera info ({error.strerror})') from None
-    except yaml.YAMLError:
-        raise ConfigError(f'{path}: not valid YAML') from None
-    if not isinstance(data, dict):
-        raise ConfigError(f'{path}: expected a ROS camera_calibration mapping (image_width, ...)')
+    data = read_yaml_mapping(path, 'ROS camera_calibration file (image_width, camera_matrix, ...)')
     for key in ('image_width', 'image_height'):
         if key not in data:
             raise ConfigError(f'{path}: {key}: missing')

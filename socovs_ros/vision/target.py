@@ -9,8 +9,8 @@ from functools import cached_property
 from itertools import combinations
 
 import numpy as np
-import yaml
 
+from socovs_ros.core.config_file import read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import invert_transform, transform_points
 from socovs_ros.vision.pose_estimation import is_planar, plane_frame
@@ -143,17 +143,7 @@ def target_from_mapping(points, mapping, where: str = 'target') -> DotTarget:
 
 def load_target(path) -> DotTarget:
     """Read a target YAML file; ConfigError with one line naming the bad field."""
-    try:
-        with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
-    except OSError as error:
-        raise ConfigError(f'{path}: cannot read target file ({error.strerror})') from None
-    except yaml.YAMLError as error:
-        line = getattr(getattr(error, 'problem_mark', None), 'line', None)
-        where = f' at line {line + 1}' if line is not None else ''
-        raise ConfigError(f'{path}: not valid YAML{where}') from None
-    if not isinstance(data, dict):
-        raise ConfigError(f'{path}: expected a mapping with points, dot_diameters, polarity')
+    data = read_yaml_mapping(path, 'target file (points, dot_diameters, polarity)')
     if 'points' not in data:
         raise ConfigError(f'{path}: points: missing')
     mapping = {key: value for key, value in data.items() if key != 'points'}

@@ -63,17 +63,21 @@ def loop(tmp_path):
     ('case3_rot180', 'soco'), ('case3_rot180', 'pbvs'),
     # experiment 3 for SOCO and IBVS; PBVS's wider image paths there pass 16 px from the border, where
     # the tracker drops border-clipped dots, so PBVS runs experiment 2
-    ('exp3_rot60', 'soco'), ('exp3_rot60', 'ibvs'), ('exp2_pitch', 'pbvs')])
+    ('exp3_rot60', 'soco'), ('exp3_rot60', 'ibvs'), ('exp2_pitch', 'pbvs'),
+    # a miscalibrated CameraInfo: the goal is taught by showing, as in the paper
+    ('case8_noisy_translation', 'soco')])
 def test_loop_converges_through_ros(loop, case, method):
     run = loop(case, method)
     status, reason = run.servo()
     assert status == 'converged', reason
     m = run.metrics()
     conv = run.scenario.convergence
-    # the controller decides on measured data; the true final errors are close to its thresholds
+    # the controller decides on measured data; the true final errors are close to its thresholds (the
+    # pose only with a true calibration: a wrong one biases the estimated pose, not the image error)
     assert m['final_feature_error_px'] < 2 * conv.feature_px
-    assert m['final_position_error_m'] < 2 * conv.position_m
-    assert m['final_rotation_error_deg'] < 2 * conv.rotation_deg
+    if run.scenario.controller_camera == run.scenario.camera:
+        assert m['final_position_error_m'] < 2 * conv.position_m
+        assert m['final_rotation_error_deg'] < 2 * conv.rotation_deg
     assert m['min_image_margin_px'] > 0
     if method == 'soco' and case == 'case1_general':
         # the paper's central claim: SOCO's camera path is (nearly) PBVS's straight line

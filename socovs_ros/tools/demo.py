@@ -272,8 +272,32 @@ class LoopRecorder:
         self._rclpy.try_shutdown(context=self.context)
 
 
+def taught_goal(scenario) -> dict:
+    """Teaching by showing (the paper's Case 7): the goal is what the tracker measures, with the believed
+    intrinsics (CameraInfo), in the image the true camera takes at the desired pose.
+
+    With a miscalibrated belief, the desired pose projected with the belief would not be what the camera
+    sees there: features and pose of the goal would contradict each other.
+    """
+    from socovs_ros.core.errors import ConfigError
+    from socovs_ros.core.pose import invert_transform, xyz_rpy_deg_from_transform
+    from socovs_ros.vision.renderer import render_target
+    from socovs_ros.vision.target import target_from_mapping
+    from socovs_ros.vision.tracker import DotTracker
+    target = target_from_mapping(scenario.target_points, scenario.target)
+    T_camera_target = invert_transform(scenario.desired_pose)
+    image = render_target(scenario.camera, target, T_camera_target).image
+    seen = DotTracker(target, scenario.controller_camera).process(image, 'mono8', pose_hint=T_camera_target)
+    if seen.status != 'ok':
+        raise ConfigError(f'{scenario.name}: the tracker does not see the target at the desired pose: '
+                          f'{seen.status}: {seen.reason}')
+    xyz, rpy_deg = xyz_rpy_deg_from_transform(invert_transform(seen.pose.T_camera_target))
+    return {'desired_features': [float(v) for v in seen.points_px.reshape(-1)],
+            'desired_pose': [float(v) for v in np.concatenate((xyz, rpy_deg))]}
+
+
 def scenario_parameters(scenario) -> dict:
-    """Controller parameters that the scenario fixes: bounds, limits, thresholds, law details."""
+    """Controller parameters that the scenario fixes: the taught goal, bounds, limits, thresholds, law."""
     config = scenario.controller
     values = {'image_bounds': list(config.image_bounds) if config.image_bounds else [],
               'linear_velocity_limit': float(config.linear_velocity_limit or 0.0),
@@ -286,7 +310,7 @@ def scenario_parameters(scenario) -> dict:
               'converged_rotation_deg': scenario.convergence.rotation_deg}
     if not values['image_bounds']:
         del values['image_bounds']  # an empty list has no type on the command line: keep the default
-    return values
+    return {**values, **taught_goal(scenario)}
 
 
 def loop_parameters(scenario_path: Path, scenario, method: str, extra: Optional[dict] = None,

@@ -503,7 +503,7 @@ def main(argv=None) -> int:
         if recorder is not None:
             recorder.close()
     print(f'socovs-demo: {status}: {reason}; final feature error {summary["final_feature_error_px"]:.3f} px, '
-          f'{servo_s:.1f} s of servoing')
+          f'camera retreat {summary["max_retreat_m"]:.3f} m, {servo_s:.1f} s of servoing')
     for path in written:
         print(f'  wrote {path}')
     return 0 if status == 'converged' else 1

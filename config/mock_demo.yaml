@@ -5,8 +5,14 @@
 # Speed: the paper's λ = 0.99 per 0.1 s tick needs 80-90 s of servoing for Case 1. Here the error is
 # made to decay as exp(-t/τ) with τ = convergence_time_constant = 2 s at a 30 Hz control rate, i.e.
 # λ = exp(-Δt/τ) = exp(-1/60) = 0.9835 per tick for SOCO and gain = 1 - λ = 0.0165 per tick for
-# IBVS/PBVS, whatever rate_hz is. Case 1 then converges in about 20 s of servoing. Set
-# convergence_time_constant: 0.0 to use `lambda` and `gain` per tick as in the paper.
+# IBVS/PBVS, whatever rate_hz is. `socovs-demo --case case1_general` then converges after about 13.5 s
+# of servoing, 20 s in all (measured on the 2-core Debian 12 VM). Set convergence_time_constant: 0.0 to
+# use `lambda` and `gain` per tick as in the paper.
+#
+# The demo (and the launch file) add node-specific overrides for the case: `-p <node>:<name>:=<value>`
+# (a plain `-p name:=value` would lose against the node sections below). The controller's goal is taught
+# by showing: desired_features and desired_pose are what the tracker measures in the image taken at the
+# case's desired pose (with the CameraInfo intrinsics, which may be miscalibrated, as in Cases 7 and 8).
 /**:
   ros__parameters:
     scenario: case1_general

@@ -3,8 +3,9 @@
     socovs-demo --case case1_general --method soco --out out
 
 Starts mock_camera_robot, feature_tracker and visual_servo_controller as three processes (their
-console scripts with `--ros-args --params-file config/mock_demo.yaml -p ...`) on a private
-ROS_DOMAIN_ID, enables the controller once the first features arrive, records the true camera pose,
+console scripts with `--ros-args --params-file config/mock_demo.yaml -p <node>:<name>:=...`) on a
+private ROS_DOMAIN_ID (leased with a lock file), teaches the goal by showing (`taught_goal`), enables
+the controller once it reports no missing input, records the true camera pose,
 the features, the twist and the controller status into a core.trajectory.Trajectory, and stops at
 'converged' (exit 0) or when --timeout runs out or the loop fails (exit 1, with the reason). Writes
 the paper-style figures and <case>_<method>_ros.json / .md summaries into --out. Progress goes to

@@ -229,8 +229,9 @@ def test_no_motion_until_enabled_then_servoing_then_disabled_stops(harness):
     assert h.state() == 'disabled' and len(h.twists) == count   # ... then silence
 
 
-def test_stale_features_stop_the_robot_within_the_feature_timeout(harness):
-    h = harness(feature_timeout=0.2)
+@pytest.mark.parametrize('tick_on_features', [False, True])
+def test_stale_features_stop_the_robot_within_the_feature_timeout(harness, tick_on_features):
+    h = harness(feature_timeout=0.2, tick_on_features=tick_on_features)
     h.feed(START, 0.3)
     assert h.state() == 'servoing'
     for _ in range(100):       # no more features

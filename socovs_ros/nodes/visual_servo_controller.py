@@ -56,8 +56,9 @@ ARRAY = Parameter.Type.DOUBLE_ARRAY
 SPECS = (
     Spec('method', 'soco', 'control law: soco (eqs. 3.16-3.23), ibvs or pbvs', choices=METHODS),
     Spec('rate_hz', 10.0, 'control rate; the Δt of (3.18)-(3.19) is 1/rate_hz', (0.1, 1000.0)),
-    Spec('tick_on_features', False, 'tick on every new features message instead of the timer (less latency); '
-         'Δt stays 1/rate_hz, so set rate_hz to the camera rate'),
+    Spec('tick_on_features', False, 'tick on every new features message (less latency) instead of the timer, '
+         'which then only ticks to stop the arm when features are stale; Δt stays 1/rate_hz, so set rate_hz '
+         'to the camera rate'),
     Spec('lambda', 0.99, 'error-reduction rate λ of (3.17), per tick, in (0, 1)', (0.0, 1.0)),
     Spec('gain', 0.125, 'IBVS/PBVS per-tick gain: each tick removes this fraction of the error', (0.0, 1.0)),
     Spec('convergence_time_constant', 0.0, 'τ in s; > 0 makes the error decay as exp(-t/τ) at any rate_hz: '
@@ -217,9 +218,13 @@ class VisualServoControllerNode(Node):
                 self._refresh_goal()
         if self.timer is not None:
             self.destroy_timer(self.timer)
-            self.timer = None
-        if not settings.tick_on_features:
-            self.timer = self.create_timer(1.0 / settings.rate_hz, self.tick)
+        self.timer = self.create_timer(1.0 / settings.rate_hz, self._on_timer)
+
+    def _on_timer(self) -> None:
+        """The tick at rate_hz; with tick_on_features only while the features are missing or stale."""
+        if self.settings.tick_on_features and self.enabled and not self._data_problem(self._now()):
+            return    # fresh features: their own ticks command the arm
+        self.tick()
 
     def _build_controller(self) -> None:
         self.controller = make_controller(self.settings.config, self.camera)

@@ -49,6 +49,8 @@ LEVELS = {'disabled': DiagnosticStatus.OK, 'waiting': DiagnosticStatus.OK, 'serv
 #: Once converged, servoing resumes only when the feature error exceeds this many times the threshold.
 RESUME_FACTOR = 2.0
 DIAGNOSTICS_PERIOD_S = 1.0
+#: With tick_on_features, the timer checks this many times per feature_timeout that features still come.
+WATCHDOG_TICKS_PER_TIMEOUT = 10
 COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 TRACKER_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -218,7 +220,10 @@ class VisualServoControllerNode(Node):
                 self._refresh_goal()
         if self.timer is not None:
             self.destroy_timer(self.timer)
-        self.timer = self.create_timer(1.0 / settings.rate_hz, self._on_timer)
+        period = 1.0 / settings.rate_hz
+        if settings.tick_on_features:   # a watchdog: no faster than needed to stop within the timeout
+            period = max(period, settings.feature_timeout / WATCHDOG_TICKS_PER_TIMEOUT)
+        self.timer = self.create_timer(period, self._on_timer)
 
     def _on_timer(self) -> None:
         """The tick at rate_hz; with tick_on_features only while the features are missing or stale."""

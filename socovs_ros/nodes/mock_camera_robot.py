@@ -131,8 +131,10 @@ class MockCameraRobotNode(Node):
         T_target_camera = self.robot.advance(self._now())
         rendered = render_target(self.scenario.camera, self.target, invert_transform(T_target_camera),
                                  self.render_options)
-        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.camera_frame)
-        self.image_pub.publish(image_to_msg(rendered.image, header, 'mono8'))
+        image = image_to_msg(rendered.image, Header(frame_id=self.camera_frame), 'mono8')
+        image.header.stamp = self.get_clock().now().to_msg()    # the image leaves the camera now
+        header = image.header
+        self.image_pub.publish(image)
         self.info_pub.publish(camera_to_msg(self.scenario.controller_camera, header))
         self.pose_pub.publish(pose_msg_from_transform(T_target_camera, Header(stamp=header.stamp,
                                                                               frame_id=self.target_frame)))

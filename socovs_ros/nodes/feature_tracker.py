@@ -89,23 +89,22 @@ class FeatureTrackerNode(Node):
             self.guard.reject('image', 'no valid camera_info yet')
             return
         result = self.tracker.process(image, msg.encoding, pose_hint=None if self.tracking else self.prior)
-        lost = [int(i) for i in np.flatnonzero(result.lost)]
-        ok = result.pose is not None and not lost and result.status == 'ok'
-        values = {'stamp': f'{stamp:.9f}', 'received': f'{now:.9f}', 'reason': result.reason,
-                  'tracked': len(self.target.points) - len(lost),
-                  'lost': ' '.join(map(str, lost)), 'time_ms': float(result.time_ms),
-                  'reprojection_error_px': float('nan') if result.pose is None
-                  else float(result.pose.reprojection_error_px)}
+        ok = result.status == 'ok' and result.pose is not None and not result.lost.any()
         self.tracking = ok
-        if ok:
+        if ok:   # publish first: the controller waits for these, the status can follow
             self.prior = result.pose.T_camera_target
             self.pose_pub.publish(pose_msg_from_transform(result.pose.T_camera_target, msg.header))
             self.features_pub.publish(polygon_from_points(result.points_px, msg.header))
-        else:
-            values['reason'] = f'{result.status}: {result.reason}'
+        lost = [int(i) for i in np.flatnonzero(result.lost)]
+        values = {'stamp': f'{stamp:.9f}', 'received': f'{now:.9f}',
+                  'reason': result.reason if ok else f'{result.status}: {result.reason}',
+                  'tracked': len(self.target.points) - len(lost),
+                  'lost': ' '.join(map(str, lost)), 'time_ms': float(result.time_ms),
+                  'reprojection_error_px': float('nan') if result.pose is None
+                  else float(result.pose.reprojection_error_px), **self.guard.summary()}
         level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
         self.status_pub.publish(diagnostic(self.get_fully_qualified_name(), level, 'ok' if ok else 'lost',
-                                           {**values, **self.guard.summary()}))
+                                           values))
 
 
 def main(args=None):

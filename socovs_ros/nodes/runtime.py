@@ -7,16 +7,25 @@ from rclpy.executors import ExternalShutdownException
 
 from socovs_ros.core.errors import ConfigError
 
-#: config/ of the source tree, or share/socovs_ros/config of a colcon install.
-CONFIG_DIRS = (Path(__file__).resolve().parents[2] / 'config',
-               Path(sys.prefix) / 'share' / 'socovs_ros' / 'config')
+
+def config_dirs():
+    """Where config/ may be: the source tree (pip install -e), the ament share of a colcon install."""
+    dirs = [Path(__file__).resolve().parents[2] / 'config']
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        dirs.append(Path(get_package_share_directory('socovs_ros')) / 'config')
+    except (ImportError, LookupError, OSError, ValueError):  # no ament index, or not installed there
+        pass
+    return dirs + [Path(sys.prefix) / 'share' / 'socovs_ros' / 'config']
 
 
 def config_dir() -> Path:
-    for candidate in CONFIG_DIRS:
+    looked = []
+    for candidate in config_dirs():
         if candidate.is_dir():
             return candidate
-    raise ConfigError(f'config directory not found (looked in {", ".join(str(p) for p in CONFIG_DIRS)})')
+        looked.append(str(candidate))
+    raise ConfigError(f'config directory not found (looked in {", ".join(looked)})')
 
 
 def resolve_config_file(name_or_path: str, subdir: str, what: str) -> Path:

@@ -5,7 +5,6 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 CASE ?= case1_general
 METHOD ?= soco
-export ROS_LOCALHOST_ONLY ?= 1
 
 .PHONY: demo test bench lint colcon-test clean
 

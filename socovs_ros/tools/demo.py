@@ -13,7 +13,6 @@ stderr every few seconds. The processes are stopped on every exit path, Ctrl-C i
 
 `NodeProcesses` and `LoopRecorder` are also what the integration tests and bench/bench_ros.py use.
 """
-import argparse
 import fcntl
 import itertools
 import json
@@ -29,6 +28,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from socovs_ros.tools.cli import OneLineParser
+
 #: The three nodes of the loop, by console script (= node name).
 NODES = ('mock_camera_robot', 'feature_tracker', 'visual_servo_controller')
 CONTROLLER = 'visual_servo_controller'
@@ -39,11 +40,6 @@ _domain_counter = itertools.count()
 #: Lock files that keep two socovs_ros processes of this machine off the same ROS_DOMAIN_ID.
 DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'socovs_ros_domains'
 _leases: Dict[int, int] = {}       # domain id -> open, locked file descriptor
-
-
-class OneLineParser(argparse.ArgumentParser):
-    def error(self, message):
-        self.exit(2, f'{self.prog}: error: {message}\n')
 
 
 def private_domain_id() -> int:

@@ -313,3 +313,107 @@ def test_dots_close_to_the_image_border_are_measured():
     result = DotTracker(CRS, FIREFLY).process(rendered.image)
     assert result.status == 'ok'
     assert rms(result.points_px, rendered.centres_undistorted_px) <= 0.2
+
+
+# ---------------------------------------------------------------- the border rule and neighbours
+SIM_CAMERA = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
+#: The dots of Cases 2 and 4 (10 mm, about 1 m away: 10 px) on a ±0.15 m square that fits turned
+BORDER_TARGET = DotTarget([[0.15, -0.15, 0.0], [0.15, 0.15, 0.0], [-0.15, 0.15, 0.0], [-0.15, -0.15, 0.0]],
+                          [0.010])
+BORDER_DISTANCE = 1.025
+#: The tracker measures a dot while its centre is at least its radius + this far from the border
+#: (search margin 1.5 px + 1 px), see DotTracker._measure.
+BORDER_RULE_PX = 2.5
+
+
+def near_the_left_border(margin_px: float, target: DotTarget = BORDER_TARGET):
+    """T_camera_target (turned by 20°) with the leftmost dot's centre `margin_px` from the image's left
+    edge (u = -0.5), and that dot's index and radius in pixels."""
+    T = transform_from_xyz_rpy_deg([0.0, 0.0, BORDER_DISTANCE], [0, 0, 20])
+    centres = SIM_CAMERA.project(transform_points(T, target.points))
+    k = int(np.argmin(centres[:, 0]))
+    T[0, 3] += (margin_px - 0.5 - centres[k, 0]) * BORDER_DISTANCE / SIM_CAMERA.fx
+    return T, k, target.dot_diameters[k] / 2 * SIM_CAMERA.fx / BORDER_DISTANCE
+
+
+@pytest.mark.parametrize('options', [RenderOptions(), NOISY], ids=['clean', 'noisy'])
+def test_a_dot_just_inside_the_border_rule_is_found_and_measured(options):
+    T0, k, radius = near_the_left_border(0.0)
+    T, _, _ = near_the_left_border(radius + BORDER_RULE_PX + 0.5)
+    rendered = render_target(SIM_CAMERA, BORDER_TARGET, T, options)
+    limit = 0.02 if options.noise_sigma == 0 else 0.2
+    fresh = DotTracker(BORDER_TARGET, SIM_CAMERA).process(rendered.image, pose_hint=T)   # identical dots
+    assert fresh.status == 'ok', fresh.reason
+    assert rms(fresh.points_px, rendered.centres_undistorted_px) <= limit
+    tracker = DotTracker(BORDER_TARGET, SIM_CAMERA)
+    start = render_target(SIM_CAMERA, BORDER_TARGET, near_the_left_border(radius + 6.0)[0], options)
+    assert tracker.process(start.image, pose_hint=start.T_camera_target).status == 'ok'
+    tracked = tracker.process(rendered.image)                 # its window reaches the border
+    assert tracked.status == 'ok', tracked.reason
+    assert np.abs(tracked.points_px[k] - rendered.centres_undistorted_px[k]).max() <= limit
+
+
+def test_a_dot_clipped_by_the_border_is_lost_never_biased():
+    """The leftmost dot is moved across the border in 0.25 px steps while being tracked: wherever it is
+    reported it is accurate, it is reported while the rule allows it, and lost once it is clipped."""
+    _, k, radius = near_the_left_border(0.0)
+    tracker = DotTracker(BORDER_TARGET, SIM_CAMERA)
+    seen_clipped = False
+    for step, margin in enumerate(np.arange(radius + 5.0, radius - 2.0, -0.25)):
+        T = near_the_left_border(margin)[0]
+        rendered = render_target(SIM_CAMERA, BORDER_TARGET, T, RenderOptions(noise_sigma=1.0, seed=step))
+        result = tracker.process(rendered.image, pose_hint=T if step == 0 else None)
+        others = np.arange(4) != k
+        assert not result.lost[others].any(), (margin, result.reason)
+        if result.lost[k]:
+            assert result.status == 'lost' and np.isnan(result.points_px[k]).all()
+        else:
+            assert np.abs(result.points_px[k] - rendered.centres_undistorted_px[k]).max() <= 0.1, margin
+        if margin >= radius + BORDER_RULE_PX + 0.5:
+            assert not result.lost[k], (margin, result.reason)
+        if not rendered.visible[k]:                    # the dot's disc crosses the image edge
+            seen_clipped = True
+            assert result.lost[k], margin
+            fresh = DotTracker(BORDER_TARGET, SIM_CAMERA).process(rendered.image, pose_hint=T)
+            assert fresh.lost[k] and np.isnan(fresh.points_px[k]).all()
+    assert seen_clipped
+
+
+@pytest.mark.parametrize('gap_px', [0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0])
+def test_a_dot_like_blob_beside_a_dot_is_rejected_or_does_not_bias_it(gap_px):
+    """A smaller dot rendered `gap_px` beside dot 0 (edge to edge): while tracking and from a pose hint,
+    dot 0 is either lost or measured as if the blob were not there."""
+    T = transform_from_xyz_rpy_deg([0.0, 0.0, 1.2], [0, 0, 10])
+    dot_radius = BORDER_TARGET.dot_diameters[0] / 2
+    blob_radius = 0.6 * dot_radius
+    beside = BORDER_TARGET.points[0] + [dot_radius + blob_radius + gap_px * 1.2 / SIM_CAMERA.fx, 0.0, 0.0]
+    with_blob = DotTarget(np.vstack((BORDER_TARGET.points, beside)),
+                          np.append(BORDER_TARGET.dot_diameters, 2 * blob_radius))
+    clean = render_target(SIM_CAMERA, BORDER_TARGET, T)
+    image = render_target(SIM_CAMERA, with_blob, T).image
+    tracker = DotTracker(BORDER_TARGET, SIM_CAMERA)
+    before = transform_from_xyz_rpy_deg([0.0, 0.0, 1.2], [0, 0, 9.7])
+    first = render_target(SIM_CAMERA, BORDER_TARGET, before).image
+    assert tracker.process(first, pose_hint=before).status == 'ok'
+    for result in (tracker.process(image), DotTracker(BORDER_TARGET, SIM_CAMERA).process(image, pose_hint=T)):
+        if not result.lost[0]:
+            assert np.abs(result.points_px[0] - clean.centres_undistorted_px[0]).max() <= 0.02, result.status
+        found = ~result.lost
+        assert np.abs(result.points_px[found] - clean.centres_undistorted_px[found]).max(initial=0.0) <= 0.02
+
+
+def test_a_blob_clear_of_the_measurement_leaves_the_tracked_dot_alone():
+    """Beyond the measurement's ring, a neighbour changes nothing: the dot stays tracked and exact."""
+    T = transform_from_xyz_rpy_deg([0.0, 0.0, 1.2], [0, 0, 10])
+    radius = BORDER_TARGET.dot_diameters[0] / 2
+    beside = BORDER_TARGET.points[0] + [2 * radius + 14 * 1.2 / SIM_CAMERA.fx, 0.0, 0.0]   # 14 px gap
+    with_blob = DotTarget(np.vstack((BORDER_TARGET.points, beside)),
+                          np.append(BORDER_TARGET.dot_diameters, 2 * radius))
+    clean = render_target(SIM_CAMERA, BORDER_TARGET, T)
+    tracker = DotTracker(BORDER_TARGET, SIM_CAMERA)
+    before = transform_from_xyz_rpy_deg([0.0, 0.0, 1.2], [0, 0, 9.7])
+    first = render_target(SIM_CAMERA, BORDER_TARGET, before).image
+    assert tracker.process(first, pose_hint=before).status == 'ok'
+    result = tracker.process(render_target(SIM_CAMERA, with_blob, T).image)
+    assert result.status == 'ok', result.reason
+    assert rms(result.points_px, clean.centres_undistorted_px) <= 0.02

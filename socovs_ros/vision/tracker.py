@@ -11,7 +11,9 @@ One frame (`DotTracker.process`):
    border (clipped) are rejected;
 3. measure each dot's centroid on the background-subtracted patch: coverage c = (I - bg)/(fg - bg)
    over a disc around the dot, bg a plane fitted to the ring outside it and fg one fitted to the
-   dot's interior, so lighting gradients do not bias it; undistort it (cv2.undistortPoints, P = K);
+   dot's interior, so lighting gradients do not bias it; a measurement that sees something else in
+   the ring or in the disc outside the dot (another blob: it would bias the centroid) is not used;
+   undistort it (cv2.undistortPoints, P = K);
 4. order the dots like the target model: by the prediction (previous frame or pose hint) when there
    is one, else by size (dots of distinct diameters), checked against the pose's predicted sizes;
 5. estimate the pose and remove the perspective bias of each centroid (the centre of a circle's image
@@ -61,6 +63,9 @@ class TrackerOptions:
     min_convexity: float = 0.8              # area / area of the convex hull (pixel steps of thin dots: ~0.85)
     max_axis_ratio: float = 4.0             # of that ellipse (4: a dot seen 75° off its normal)
     max_candidates: int = 64                # more dot-like blobs than this: the image is reported cluttered
+    max_foreign_coverage: float = 0.5       # a ring pixel, or one 1.5 px outside the dot, this far towards
+    #                                         the dot's level (a fraction of its contrast): something else is
+    #                                         in the measurement, which would bias it: the dot is not used
     edge_px: int = 3                        # the centroid disc reaches this far beyond the dot (edge, blur)
     ring_px: int = 3                        # width of the background ring around that disc
     search_margin_px: float = 1.5           # tracking: how far a dot may be off its predicted position
@@ -327,6 +332,7 @@ class DotTracker:
         sign = -1.0 if self.target.polarity == 'dark_on_light' else 1.0
         height, width = gray.shape
         x, y = float(centre[0]), float(centre[1])
+        expected = a + 1.0        # the largest semi-axis the dot may have grown to
         for _ in range(3):
             reach = a + margin + 1.0
             if x < reach or y < reach or x + reach > width - 1 or y + reach > height - 1:
@@ -336,11 +342,12 @@ class DotTracker:
             R, cx, cy = stencil.R, round(x), round(y)
             values = gray.ravel().take(stencil.offsets + (cy * width + cx), mode='clip').astype(np.float32)
             if exclude is None and R <= cx < width - R and R <= cy < height - R:
-                planes, weight = (stencil.fit @ values[:stencil.n_fit]).reshape(2, 3), None
+                planes, usable, weight = (stencil.fit @ values[:stencil.n_fit]).reshape(2, 3), None, None
             else:
-                planes, weight = self._partial_fit(stencil, values, cx, cy, exclude)
+                planes, usable = self._partial_fit(stencil, values, cx, cy, exclude)
                 if planes is None:
                     return None
+                weight = usable[stencil.n_ring:].astype(np.float32)
             planes[1] -= planes[0]                    # background and contrast planes, a + b·u + c·v
             if sign * planes[1, 0] < o.min_contrast:  # at the stencil's centre
                 return None
@@ -363,10 +370,31 @@ class DotTracker:
             shift = max(abs(cx + u - x), abs(cy + v - y))
             x, y = cx + u, cy + v
             if shift <= margin:
+                if not self._only_the_dot(stencil, values, planes, coverage, usable, (u, v),
+                                          min(semi_axes[0], expected)):
+                    return None   # another blob in the disc or the ring: the centroid would be biased
                 return _Blob(np.array([x, y]), m00, semi_axes)
             # the dot is not where it was assumed to be (and may have been cut): measure again there
             a, b, margin = max(a, semi_axes[0]), max(b, semi_axes[1]), shift
         return None
+
+    def _only_the_dot(self, stencil: '_Stencil', values: np.ndarray, planes: np.ndarray, coverage: np.ndarray,
+                      usable: Optional[np.ndarray], centre: tuple, radius: float) -> bool:
+        """True when the measurement saw the dot alone: the ring is background (no pixel farther than
+        max_foreign_coverage of the contrast from the background plane) and so is the weight disc
+        beyond `radius` + 1.5 px from the centroid (radius: the dot's major semi-axis, at most the one
+        expected, so that a blob touching the dot, which stretches the measured one, is seen too).
+        Pixels outside the image or excluded (not `usable`) are not judged (their coverage is 0)."""
+        n_ring = stencil.n_ring
+        u, v = stencil.u, stencil.v
+        background = planes[0, 0] + planes[0, 1] * u[:n_ring] + planes[0, 2] * v[:n_ring]
+        ring = (values[:n_ring] - background) / planes[1, 0]
+        du, dv = u[n_ring:] - centre[0], v[n_ring:] - centre[1]
+        outside = np.where(du * du + dv * dv > (radius + 1.5) ** 2, coverage, 0.0)
+        if usable is not None:
+            ring = np.where(usable[:n_ring], ring, 0.0)
+        limit = self.options.max_foreign_coverage
+        return bool(np.abs(ring).max(initial=0.0) <= limit and np.abs(outside).max(initial=0.0) <= limit)
 
     def _stencil(self, r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
         """The measurement stencil of these radii in images of this width; the ones used last are
@@ -383,9 +411,9 @@ class DotTracker:
 
     def _partial_fit(self, stencil: '_Stencil', values: np.ndarray, cx: int, cy: int,
                      exclude: Optional[np.ndarray]):
-        """(background and foreground planes (2, 3), weight over the weight disc) of a stencil cut by
-        the image border or with `exclude`d blobs (dilated by edge_px) near its ring, from its usable
-        pixels only; (None, None) when too few are left."""
+        """(background and foreground planes (2, 3), the stencil's usable pixels (N,) bool) of a stencil
+        cut by the image border or with `exclude`d blobs (dilated by edge_px) near its ring, from its
+        usable pixels only; (None, None) when too few are left."""
         height, width = self.camera.height, self.camera.width
         x, y = stencil.u + cx, stencil.v + cy
         usable = (x >= 0) & (y >= 0) & (x < width) & (y < height)
@@ -403,7 +431,7 @@ class DotTracker:
         if background_fit is None or foreground_fit is None:
             return None, None
         planes = np.stack((background_fit @ values[ring], foreground_fit @ values[inner]))
-        return planes, usable[n_ring:].astype(np.float32)
+        return planes, usable
 
     def _track_dots(self, gray: np.ndarray, predicted: np.ndarray) -> list:
         """Each dot measured around its predicted position (its search window); None when it is not

@@ -28,8 +28,8 @@ from bench.soco_cvxpy import soco_tick_cvxpy
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.controllers import make_controller
 from socovs_ros.core.interaction import servo_interaction_matrix
-from socovs_ros.core.pose import (integrate_twist, invert_transform, pose_error, pose_jacobian, pose_vector,
-                                  transform_from_xyz_rpy_deg, transform_points)
+from socovs_ros.core.pose import (integrate_twist, points_in_frame, pose_error, pose_jacobian, pose_vector,
+                                  transform_from_xyz_rpy_deg)
 from socovs_ros.core.servo import ControllerConfig, ServoGoal, ServoMeasurement
 from socovs_ros.core.soco import DEGENERATE_NORM
 
@@ -86,7 +86,7 @@ MAX_RSS_GROWTH_BYTES = 4 * 1024 * 1024
 
 def observe(T_target_camera):
     """True pixels and depths of the square seen from T_target_camera."""
-    in_camera = transform_points(invert_transform(T_target_camera), SQUARE)
+    in_camera = points_in_frame(T_target_camera, SQUARE)
     return CAMERA.project(in_camera), in_camera[:, 2]
 
 

@@ -20,8 +20,8 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
 from socovs_ros.core.camera import PinholeCamera
-from socovs_ros.core.pose import (invert_transform, transform_from_xyz_rpy_deg, transform_points,
-                                  twist_adjoint)
+from socovs_ros.core.pose import (invert_transform, points_in_frame, transform_from_xyz_rpy_deg,
+                                  transform_points, twist_adjoint)
 from socovs_ros.nodes import conversions as c
 from socovs_ros.nodes.visual_servo_controller import VisualServoControllerNode
 from socovs_ros.tools.demo import private_domain_id, release_domain_id, ros_environment
@@ -261,7 +261,7 @@ def test_tracker_lost_stops_at_once(harness):
 @pytest.mark.parametrize('bad', ['three_points', 'nan', 'future', 'far_past', 'no_pose'])
 def test_malformed_features_are_counted_and_never_move_the_robot(harness, bad):
     h = harness()
-    uv = CAMERA.project(transform_points(invert_transform(START), POINTS))
+    uv = CAMERA.project(points_in_frame(START, POINTS))
     with_nan = uv.copy()
     with_nan[1, 0] = np.nan
     kwargs = {'three_points': {'features': uv[:3]}, 'nan': {'features': with_nan},

@@ -113,3 +113,14 @@ def test_closed_form_inverse_transition_matrix():
         phi, theta = RNG.uniform(-np.pi, np.pi), RNG.uniform(-1.5, 1.5)
         product = pose.inverse_transition_matrix(phi, theta) @ pose.transition_matrix(phi, theta)
         np.testing.assert_allclose(product, np.eye(3), atol=1e-9)
+
+
+def test_points_in_frame_inverts_the_frame_pose():
+    rng = np.random.default_rng(3)
+    T = pose.transform_from_xyz_rpy_deg([0.3, -0.2, -1.5], [10.0, -20.0, 150.0])
+    points = rng.uniform(-0.5, 0.5, (5, 3))
+    in_frame = pose.points_in_frame(T, points)
+    np.testing.assert_allclose(pose.transform_points(T, in_frame), points, atol=1e-12)
+    # a camera 1.5 m in front of the target plane, looking at it: depth 1.5 m at the origin
+    looking = pose.transform_from_xyz_rpy_deg([0.0, 0.0, -1.5], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(pose.points_in_frame(looking, [[0.0, 0.0, 0.0]]), [[0.0, 0.0, 1.5]])

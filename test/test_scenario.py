@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.pose import invert_transform, transform_points
+from socovs_ros.core.pose import invert_transform, points_in_frame
 from socovs_ros.core.scenario import load_scenario
 
 CASES = Path(__file__).resolve().parents[1] / 'config' / 'cases'
@@ -74,7 +74,7 @@ def test_experimental_initial_pose_is_expressed_in_the_desired_camera_frame():
     assert angle == pytest.approx(60.0)
     # the camera looks down at the target: its optical axis points along -z of the target frame
     assert s.desired_pose[2, 2] < -0.99
-    assert np.all(transform_points(invert_transform(s.initial_pose), s.target_points)[:, 2] > 0.2)
+    assert np.all(points_in_frame(s.initial_pose, s.target_points)[:, 2] > 0.2)
 
 
 def test_overrides_use_yaml_scalars_and_reach_the_controller(tmp_path):

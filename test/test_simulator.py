@@ -7,7 +7,7 @@ import pytest
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.metrics import METRIC_KEYS, trajectory_metrics
-from socovs_ros.core.pose import invert_transform, transform, transform_points
+from socovs_ros.core.pose import points_in_frame, transform
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.core.simulator import run_scenario, undistort_pixels
 from socovs_ros.core.trajectory import Trajectory
@@ -22,7 +22,7 @@ def case1():
 
 
 def true_pixels(scenario, T_target_camera):
-    in_camera = transform_points(invert_transform(T_target_camera), scenario.target_points)
+    in_camera = points_in_frame(T_target_camera, scenario.target_points)
     return scenario.camera.project(in_camera)
 
 
@@ -121,7 +121,7 @@ def line_trajectory(bounds=None) -> Trajectory:
     poses = np.array([transform(np.eye(3), [0.0, 0.0, zk]) for zk in z])
     points = np.array([[0.1, 0.1, 0.0], [-0.1, 0.1, 0.0], [-0.1, -0.1, 0.0], [0.1, -0.1, 0.0]])
     camera = PinholeCamera(200, 200, 100.0, 100.0, 100.0, 100.0)
-    features = np.array([camera.project(transform_points(invert_transform(T), points)) for T in poses])
+    features = np.array([camera.project(points_in_frame(T, points)) for T in poses])
     twists = np.zeros((len(z), 6))
     twists[:, 2], twists[3, 5] = 1.0, -2.0
     return Trajectory(np.arange(len(z)) * 0.1, poses, features, twists, features[10], poses[10], points,

@@ -13,8 +13,8 @@ from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.controllers import make_controller
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.interaction import servo_interaction_matrix
-from socovs_ros.core.pose import (integrate_twist, invert_transform, pose_error, pose_jacobian, pose_vector,
-                                  transform_from_xyz_rpy_deg, transform_points)
+from socovs_ros.core.pose import (integrate_twist, points_in_frame, pose_error, pose_jacobian, pose_vector,
+                                  transform_from_xyz_rpy_deg)
 from socovs_ros.core.servo import CONTROL_STATUSES, ControllerConfig, ServoGoal, ServoMeasurement
 from socovs_ros.core.soco import SocoController
 
@@ -28,7 +28,7 @@ ROT180_START = transform_from_xyz_rpy_deg([0.0, 0.0, -1.5], [0.0, 0.0, 179.0])
 
 def observe(T_target_camera, camera=CAMERA):
     """True pixels and depths of the square from a camera pose in the target frame."""
-    in_camera = transform_points(invert_transform(T_target_camera), SQUARE)
+    in_camera = points_in_frame(T_target_camera, SQUARE)
     return camera.project(in_camera), in_camera[:, 2]
 
 

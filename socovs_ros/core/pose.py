@@ -87,6 +87,15 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
 
+def points_in_frame(T_parent_frame: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points (n, 3) given in the parent frame, expressed in the frame at pose T_parent_frame.
+
+    With T_target_camera: the target points in the camera frame (their z are the depths)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    R, t = T_parent_frame[:3, :3], T_parent_frame[:3, 3]
+    return (points - t) @ R
+
+
 def transform_from_xyz_rpy_deg(xyz, rpy_deg) -> np.ndarray:
     """Scenario-format pose: xyz metres, rpy_deg = [roll, pitch, yaw] with R = Rz(yaw)·Ry(pitch)·Rx(roll)."""
     roll, pitch, yaw = np.radians(np.asarray(rpy_deg, dtype=float).reshape(3))

@@ -14,7 +14,7 @@ import yaml
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.config_file import parse_yaml, read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, transform_points
+from socovs_ros.core.pose import points_in_frame, transform_from_xyz_rpy_deg
 from socovs_ros.core.servo import ControllerConfig
 
 TOP_LEVEL_KEYS = ('name', 'camera', 'controller_camera', 'target_points', 'desired_pose', 'initial_pose',
@@ -215,7 +215,7 @@ def _initial_pose(data: dict, desired_pose: np.ndarray) -> np.ndarray:
 def _check_in_view(points: np.ndarray, T_target_camera: np.ndarray, camera: PinholeCamera,
                    where: str) -> None:
     """Every point in front of the camera and inside its image at that pose."""
-    in_camera = transform_points(invert_transform(T_target_camera), points)
+    in_camera = points_in_frame(T_target_camera, points)
     behind = np.flatnonzero(in_camera[:, 2] <= 0.0)
     if behind.size:
         raise ConfigError(f'{where}: target point {behind[0]} is behind the camera '

@@ -15,7 +15,7 @@ import numpy as np
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.controllers import make_controller
 from socovs_ros.core.metrics import pose_errors, trajectory_metrics
-from socovs_ros.core.pose import integrate_twist, invert_transform, transform_points
+from socovs_ros.core.pose import integrate_twist, invert_transform, points_in_frame
 from socovs_ros.core.scenario import Scenario
 from socovs_ros.core.servo import METHODS, ServoGoal, ServoMeasurement
 from socovs_ros.core.trajectory import Trajectory
@@ -76,7 +76,7 @@ def run_scenario(scenario: Scenario, method: Optional[str] = None, *, pose_estim
 
     def project(T_target_camera):
         """True pixels (with the true camera's distortion) and depths of the target points."""
-        in_camera = transform_points(invert_transform(T_target_camera), points)
+        in_camera = points_in_frame(T_target_camera, points)
         if np.any(in_camera[:, 2] <= 0.0):
             return None, in_camera[:, 2]
         return true_camera.project(in_camera), in_camera[:, 2]

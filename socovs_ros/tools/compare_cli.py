@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.pose import invert_transform, rotation_z, transform, transform_points, \
-    xyz_rpy_deg_from_transform
+from socovs_ros.core.pose import points_in_frame, rotation_z, transform, xyz_rpy_deg_from_transform
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.core.servo import METHODS
 from socovs_ros.tools.cli import OneLineParser
@@ -439,7 +438,7 @@ def random_view(rng, scenario, distance_min: float, distance_max: float, max_til
         x /= np.linalg.norm(x)
         roll = rotation_z(np.radians(rng.uniform(-180.0, 180.0)))
         T = transform(np.column_stack((x, np.cross(z, x), z)) @ roll, position)
-        in_camera = transform_points(invert_transform(T), points)
+        in_camera = points_in_frame(T, points)
         if np.all(in_camera[:, 2] > 0):
             uv = camera.project(in_camera)
             if np.all(uv >= 10) and np.all(uv <= np.array([camera.width, camera.height]) - 10):

@@ -332,7 +332,7 @@ def build_trajectory(recorder: LoopRecorder, scenario, start: float = -np.inf):
 
     Features are the true projections of the target at the true pose, as in the simulator.
     """
-    from socovs_ros.core.pose import invert_transform, transform_points
+    from socovs_ros.core.pose import points_in_frame
     from socovs_ros.core.trajectory import Trajectory
     poses = sorted(recorder.poses, key=lambda p: p[0])
     first = max([0] + [k for k, p in enumerate(poses) if p[0] <= start])
@@ -350,7 +350,7 @@ def build_trajectory(recorder: LoopRecorder, scenario, start: float = -np.inf):
             twists[k] = twist_values[before[-1]]
 
     def project(T):
-        return scenario.camera.project(transform_points(invert_transform(T), scenario.target_points))
+        return scenario.camera.project(points_in_frame(T, scenario.target_points))
 
     return Trajectory(times=times - times[0], camera_poses=np.array([p[1] for p in poses]),
                       features_px=np.array([project(p[1]) for p in poses]), twists=twists,

@@ -15,7 +15,7 @@ import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.pose import invert_transform, theta_u, transform, transform_points
+from socovs_ros.core.pose import invert_transform, points_in_frame, theta_u, transform
 
 POSE_METHODS = ('auto', 'ippe', 'homography', 'sqpnp', 'iterative')
 #: IPPE's two solutions count as equally good (then continuity decides) when the second one's RMS
@@ -63,7 +63,7 @@ def _evaluate(T: np.ndarray, model: np.ndarray, image: np.ndarray, camera: Pinho
 def _pose_from_homography(model: np.ndarray, image: np.ndarray, camera: PinholeCamera):
     """Pose of a planar target from the homography of its plane (Zhang's decomposition)."""
     T_target_plane = plane_frame(model)
-    plane_xy = transform_points(invert_transform(T_target_plane), model)[:, :2]
+    plane_xy = points_in_frame(T_target_plane, model)[:, :2]
     H, _ = cv2.findHomography(plane_xy, camera.pixel_to_normalized(image), 0)
     if H is None:
         return []

@@ -12,7 +12,7 @@ import numpy as np
 
 from socovs_ros.core.config_file import read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.pose import invert_transform, transform_points
+from socovs_ros.core.pose import points_in_frame
 from socovs_ros.vision.pose_estimation import is_planar, plane_frame
 from socovs_ros.vision.projected_circle import plane_basis
 
@@ -70,7 +70,7 @@ class DotTarget:
     @cached_property
     def plane_coordinates(self) -> np.ndarray:
         """(n, 2) coordinates of the points in their plane (planar targets: see plane_frame)."""
-        return transform_points(invert_transform(plane_frame(self.points)), self.points)[:, :2]
+        return points_in_frame(plane_frame(self.points), self.points)[:, :2]
 
     @cached_property
     def dot_axes(self) -> tuple:

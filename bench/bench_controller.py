@@ -261,6 +261,7 @@ def run():
               f'memory flat over {MEMORY_TICKS:,} ticks': flat}
     ok = all(checks.values())
     cost, iterations_now = cost_breakdown()
+    floor = cost['L (core.interaction)'] + cost['Clarabel solve()']
     lines = [
         '## Controller tick cost (bench/bench_controller.py)', '',
         f'{len(times["soco"])} closed-loop SOCO ticks (λ = 0.99, Δt = 0.1 s, the paper camera and square); '
@@ -298,6 +299,8 @@ def run():
         f'with caches warmed by the others; median µs; {iterations_now} interior-point iterations):', '',
         '| part | µs | x IBVS law |', '|---|---|---|',
         *[f'| {name} | {us:.0f} | {us / cost["IBVS law"]:.2f} |' for name, us in cost.items()], '',
+        f'The floor of the ratio: L and Clarabel\'s solve() alone, with nothing else in the tick (no checks, '
+        f'no cone data, no update), {floor:.0f} µs = **{floor / cost["IBVS law"]:.2f}x** the IBVS law.', '',
     ]
     return '\n'.join(lines), ok
 

@@ -10,7 +10,11 @@ set unreachably small and the mock renders image noise (σ 2 grey levels), so ev
   first twist. With `tick_on_features` (event-driven, the default here) each features message is
   answered at once; with the timer (`rate_hz`) the wait for the next tick adds up to one period.
 - Raw cost, in the same run: the same DotTracker.process + controller.compute calls on the same kind
-  of frames without ROS. "ROS adds" = end-to-end p50 - raw p50.
+  of frames without ROS, back to back (hot caches) and paced at 30 Hz like the loop (a call after a
+  33 ms sleep runs about twice as slow on this VM: caches and CPU state go cold). "ROS adds" =
+  end-to-end p50 - raw p50 (back to back, as the target asks).
+- The floor: bench/ros_chain.py, the loop's three processes with the same topology, messages and QoS in
+  bare rclpy with no work in them, measured the same way: what ROS alone costs on this machine.
 - Drops at 30 Hz: images published by the mock (its ~/camera_pose, one per image) that the tracker did
   not process (no feature_tracker/status with that stamp) or whose features no twist answered.
 - Memory: VmRSS of every node process (from /proc) every 5 s; "flat" = the median of the last third of
@@ -21,18 +25,21 @@ Targets: ROS adds <= 2 ms at p50; p50 <= 5 ms and p99 <= 15 ms end to end; no fr
 memory flat.
 """
 import os
+import subprocess
+import sys
 import time
 
 import numpy as np
 
 from socovs_ros.core.controllers import make_controller
-from socovs_ros.core.pose import invert_transform, se3_exp, theta_u, transform, transform_points
+from socovs_ros.core.pose import (invert_transform, points_in_frame, se3_exp, theta_u, transform,
+                                  transform_points)
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.core.servo import ServoGoal, ServoMeasurement
 from socovs_ros.nodes.conversions import RECORD_QOS
 from socovs_ros.nodes.runtime import config_dir, resolve_case
 from socovs_ros.nodes.targets import dot_target
-from socovs_ros.tools.demo import LoopRecorder, NodeProcesses, loop_parameters
+from socovs_ros.tools.demo import LoopRecorder, NodeProcesses, loop_parameters, ros_environment
 from socovs_ros.vision.renderer import RenderOptions, render_target
 from socovs_ros.vision.tracker import DotTracker
 
@@ -58,26 +65,32 @@ def rotation_from_axis_angle(tu: np.ndarray) -> np.ndarray:
     return se3_exp(np.concatenate((np.zeros(3), tu)))[:3, :3]
 
 
-def raw_cost_ms(frames: int = 300) -> np.ndarray:
-    """Tracker + SOCO controller per frame without ROS, on noisy 640x480 frames along the servo path."""
+def raw_cost_ms(frames: int = 300, period_s: float = 0.0) -> np.ndarray:
+    """Tracker + SOCO controller per frame without ROS, on noisy 640x480 frames along the servo path.
+
+    The frames are rendered first; with period_s > 0 each call follows a sleep of period_s (the loop's
+    cadence), else they run back to back."""
     path = resolve_case(CASE)
     scenario = load_scenario(path)
     target, _ = dot_target(str(path), '')
     tracker = DotTracker(target, scenario.controller_camera)
     points = scenario.target_points
     desired = scenario.desired_pose
-    in_camera = transform_points(invert_transform(desired), points)
+    in_camera = points_in_frame(desired, points)
     controller = make_controller(scenario.controller.replace(dt=1 / 30), scenario.controller_camera)
     goal_px = scenario.controller_camera.project(in_camera, distort=False)
     controller.set_goal(ServoGoal(goal_px, in_camera[:, 2], desired))
-    costs = []
+    costs, images = [], []
     relative = invert_transform(scenario.initial_pose) @ desired
     tu = theta_u(relative[:3, :3])
     for k in range(frames):
         s = k / (frames - 1)     # along the screw from the initial to the desired pose, like the loop
         T = scenario.initial_pose @ transform(rotation_from_axis_angle(s * tu), s * relative[:3, 3])
-        image = render_target(scenario.camera, target, invert_transform(T),
-                              RenderOptions(noise_sigma=NOISE_SIGMA, seed=k)).image
+        images.append(render_target(scenario.camera, target, invert_transform(T),
+                                    RenderOptions(noise_sigma=NOISE_SIGMA, seed=k)).image)
+    for k, image in enumerate(images):
+        if period_s:
+            time.sleep(period_s)
         start = time.perf_counter()
         result = tracker.process(image, 'mono8')
         if result.pose is None:
@@ -151,6 +164,44 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
             'states': _states(recorder.statuses[statuses_before:])}
 
 
+def chain_run(fps: float, seconds: float) -> dict:
+    """The bare rclpy chain (bench/ros_chain.py) at `fps` for `seconds`: latency and unanswered images."""
+    recorder = None
+    processes = []
+    try:
+        from socovs_ros.tools.demo import private_domain_id, release_domain_id
+        domain = private_domain_id()
+        env = ros_environment(domain)
+        processes = [subprocess.Popen([sys.executable, '-m', 'bench.ros_chain', role, str(fps)], env=env,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      start_new_session=True)
+                     for role in ('controller', 'tracker', 'camera')]
+        recorder = LoopRecorder(domain)
+        if not recorder.spin_until(lambda: len(recorder.statuses) > 10, 30.0):
+            raise RuntimeError('the bare rclpy chain did not start')
+        recorder.spin(WARM_UP_S)
+        start = time.time()
+        poses_before, statuses_before = len(recorder.poses), len(recorder.statuses)
+        recorder.spin(seconds)
+        end = time.time()
+        recorder.spin(0.5)
+    finally:
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.wait(10)
+        if recorder is not None:
+            recorder.close()
+            release_domain_id(domain)
+    answered = {}
+    for _, _, v in recorder.statuses[statuses_before:]:
+        answered.setdefault(v['features_stamp'], float(v['twist_stamp']))
+    images = [f'{t:.9f}' for t, _ in recorder.poses[poses_before:] if start <= t <= end - 0.5]
+    both = [k for k in images if k in answered]
+    return {'images': len(images), 'not_answered': len(images) - len(both),
+            'latency_ms': np.array([(answered[k] - float(k)) * 1e3 for k in both])}
+
+
 def _states(statuses) -> dict:
     counts = {}
     for _, state, _ in statuses:
@@ -168,13 +219,21 @@ def memory_growth(samples, warm_up_s: float = 10.0):
 def run():
     raw = raw_cost_ms()
     raw_p50 = float(np.percentile(raw, 50))
+    raw_paced = raw_cost_ms(period_s=1.0 / 30.0)
     runs = [ros_run(30.0, LONG_RUN_S), ros_run(100.0, SHORT_RUN_S), ros_run(30.0, SHORT_RUN_S / 2, False)]
+    chains = {fps: chain_run(fps, SHORT_RUN_S) for fps in (30.0, 100.0)}
     lines = [f'## ROS 2 loop: end-to-end latency, drops, memory ({"quick" if QUICK else "full"} mode)', '',
              f'Case {CASE} (640x480, 4 dots, image noise σ {NOISE_SIGMA:g}), SOCO servoing on every tick, '
              f'three node processes. Long run {LONG_RUN_S:g} s at 30 Hz, short runs {SHORT_RUN_S:g} s'
              f'{" (SOCOVS_BENCH_QUICK=1)" if QUICK else ""}.', '',
              f'Raw DotTracker.process + SOCO compute without ROS, same frames: p50 {raw_p50:.2f} ms, '
-             f'p99 {np.percentile(raw, 99):.2f} ms ({len(raw)} frames).', '',
+             f'p99 {np.percentile(raw, 99):.2f} ms back to back ({len(raw)} frames); paced at 30 Hz: p50 '
+             f'{np.percentile(raw_paced, 50):.2f} ms, p99 {np.percentile(raw_paced, 99):.2f} ms.', '',
+             'The floor, bench/ros_chain.py (the same three processes, topics, messages and QoS in bare '
+             'rclpy, no work): ' + '; '.join(
+                 f'{fps:g} Hz p50 {np.percentile(c["latency_ms"], 50):.2f} ms, p99 '
+                 f'{np.percentile(c["latency_ms"], 99):.2f} ms, {c["not_answered"]} of {c["images"]} '
+                 'unanswered' for fps, c in chains.items()) + '.', '',
              '| asked rate | tick | images (achieved Hz) | latency p50 (ms) | p99 (ms) | max (ms) '
              '| ROS adds at p50 (ms) | not tracked | not answered |', '|---|---|---|---|---|---|---|---|---|']
     checks = []

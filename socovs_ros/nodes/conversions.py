@@ -4,7 +4,7 @@ Every `*_from_msg` function raises `MalformedMessage` (one line naming what is w
 returning NaN or crashing; nodes count and log those with `InputGuard`.
 """
 from collections import Counter
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -103,6 +103,24 @@ def camera_from_msg(msg: CameraInfo) -> PinholeCamera:
         return camera_from_calibration(msg.width, msg.height, msg.k, msg.d, msg.distortion_model)
     except ConfigError as error:
         raise MalformedMessage(str(error)) from None
+
+
+class CameraInfoReader:
+    """camera_from_msg for a stream of CameraInfo: a message with the same size, model, D and K as the
+    last one accepted is not parsed again (cameras publish one with every image)."""
+
+    def __init__(self):
+        self.camera: Optional[PinholeCamera] = None
+        self._key = None
+
+    def read(self, msg: CameraInfo) -> bool:
+        """Update `camera` from msg; True when it changed. Raises MalformedMessage like camera_from_msg."""
+        key = (msg.width, msg.height, msg.distortion_model, msg.k.tobytes(), msg.d.tobytes())
+        if key == self._key:
+            return False
+        camera = camera_from_msg(msg)
+        self._key, changed, self.camera = key, camera != self.camera, camera
+        return changed
 
 
 def camera_to_msg(camera: PinholeCamera, header: Header) -> CameraInfo:

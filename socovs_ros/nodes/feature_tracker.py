@@ -20,7 +20,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from socovs_ros.core.pose import invert_transform
-from socovs_ros.nodes.conversions import (RECORD_QOS, InputGuard, MalformedMessage, camera_from_msg,
+from socovs_ros.nodes.conversions import (RECORD_QOS, CameraInfoReader, InputGuard, MalformedMessage,
                                           check_stamp, diagnostic, image_from_msg, polygon_from_points,
                                           pose_msg_from_transform)
 from socovs_ros.nodes.parameters import LiveParameters, Spec, declare, pose_parameter
@@ -55,7 +55,8 @@ class FeatureTrackerNode(Node):
         self.prior = None if hint is None else invert_transform(hint)
         self.tracking = False
         self.params = LiveParameters(self, [s for s in SPECS if not s.read_only], dict, lambda values: None)
-        self.camera = self.tracker = None
+        self.camera_info = CameraInfoReader()
+        self.tracker = None
         self.features_pub = self.create_publisher(PolygonStamped, '~/features', OUTPUT_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, '~/target_pose', OUTPUT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', RECORD_QOS)
@@ -65,17 +66,15 @@ class FeatureTrackerNode(Node):
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         try:
-            camera = camera_from_msg(msg)
+            if not self.camera_info.read(msg):
+                return
         except MalformedMessage as error:
             self.guard.reject('camera_info', str(error))
             return
-        if camera == self.camera:
-            return
-        self.camera = camera
         if self.tracker is None:
-            self.tracker = DotTracker(self.target, camera)
+            self.tracker = DotTracker(self.target, self.camera_info.camera)
         else:
-            self.tracker.set_camera(camera)
+            self.tracker.set_camera(self.camera_info.camera)
 
     def _on_image(self, msg: Image) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9

@@ -34,9 +34,9 @@ from socovs_ros.core.controllers import limit_twist, make_controller
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.interaction import DEPTH_MODES
 from socovs_ros.core.metrics import pose_errors
-from socovs_ros.core.pose import invert_transform, transform_points, twist_adjoint
+from socovs_ros.core.pose import invert_transform, points_in_frame, transform_points, twist_adjoint
 from socovs_ros.core.servo import METHODS, PBVS_ROTATIONS, ControllerConfig, ServoGoal, ServoMeasurement
-from socovs_ros.nodes.conversions import (RECORD_QOS, InputGuard, MalformedMessage, camera_from_msg,
+from socovs_ros.nodes.conversions import (RECORD_QOS, CameraInfoReader, InputGuard, MalformedMessage,
                                           check_stamp, diagnostic, diagnostic_values, points_from_polygon,
                                           transform_from_pose_msg, twist_msg)
 from socovs_ros.nodes.parameters import LiveParameters, Spec, declare, pose_parameter
@@ -179,6 +179,7 @@ class VisualServoControllerNode(Node):
         self.tool_frame = fixed['tool_frame']
         self.enabled = bool(fixed['start_enabled'])
         self.camera = self.controller = self.goal = self.measurement = None
+        self.camera_info = CameraInfoReader()
         self.captured_goal: Optional[ServoGoal] = None
         self.camera_frame = ''
         self.tracker_lost = None           # (stamp, reason) of the newest 'lost' tracker status
@@ -248,7 +249,7 @@ class VisualServoControllerNode(Node):
         pose = self.scenario_goal_pose if pose is None else pose
         if pose is None:
             return None
-        in_camera = transform_points(invert_transform(pose), self.target_points)
+        in_camera = points_in_frame(pose, self.target_points)
         features = self.settings.desired_features
         if features is None:
             features = self.camera.project(in_camera, distort=False)
@@ -260,13 +261,13 @@ class VisualServoControllerNode(Node):
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         try:
-            camera = camera_from_msg(msg)
+            changed = self.camera_info.read(msg)
         except MalformedMessage as error:
             self.guard.reject('camera_info', str(error))
             return
         self.camera_frame = self.camera_frame or msg.header.frame_id
-        if camera != self.camera:
-            self.camera = camera
+        if changed:
+            self.camera = self.camera_info.camera
             self._build_controller()
 
     def _on_features(self, msg: PolygonStamped) -> None:

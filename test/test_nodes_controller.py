@@ -293,6 +293,22 @@ def test_camera_info_with_zero_focal_length_is_rejected(harness):
     assert not np.any(h.twist_array())
 
 
+def test_camera_info_reader_parses_only_new_calibrations():
+    reader = c.CameraInfoReader()
+    msg = c.camera_to_msg(CAMERA, Header(frame_id='camera_optical_frame'))
+    assert reader.read(msg) and reader.camera == CAMERA
+    msg.header.stamp.sec = 5                      # the same calibration, another frame
+    assert not reader.read(msg) and reader.camera == CAMERA
+    msg.k[0] = 900.0                              # recalibrated: fx changed
+    assert reader.read(msg) and reader.camera.fx == 900.0
+    msg.k[0] = 0.0
+    with pytest.raises(c.MalformedMessage, match='f'):
+        reader.read(msg)
+    assert reader.camera.fx == 900.0              # a bad message changes nothing
+    msg.k[0] = 900.0
+    assert not reader.read(msg)
+
+
 def test_solver_failure_is_a_fault_with_zero_twist_or_an_ibvs_fallback(harness):
     # looking at the target from the side: pitch 90 deg makes T (eq. 2.7) singular for SOCO
     side = transform_from_xyz_rpy_deg([-1.5, 0.0, 0.0], [0.0, 90.0, 0.0])

@@ -1,0 +1,61 @@
+"""Cases 2, 4 and 6 through ROS: the image paths near the border, with the demo's settings.
+
+The three nodes run as separate processes on a private ROS_DOMAIN_ID (leased by NodeProcesses, as
+socovs-demo does), with config/mock_demo.yaml as `make demo` uses it (τ = 2 s at 30 Hz). The recorded
+true camera poses give the true image points of the whole run: SOCO must converge and keep every point
+inside the case's image bounds (Case 6, without bounds: inside the image, with room for a whole dot).
+"""
+import numpy as np
+import pytest
+
+from socovs_ros.core.metrics import trajectory_metrics
+from socovs_ros.core.scenario import load_scenario
+from socovs_ros.nodes.runtime import config_dir, resolve_case
+from socovs_ros.tools.demo import LoopRecorder, NodeProcesses, build_trajectory, loop_parameters, run_loop
+
+SERVO_TIMEOUT_S = 40.0
+#: (3.22) predicts one tick ahead, but the loop answers an image about two ticks later (camera ->
+#: tracker -> controller -> robot): a point that approaches a bound at s px per tick passes it by up
+#: to about 2 s. Case 2's points come at the bounds slowly (measured: 0.4-0.9 px past them in 5 runs),
+#: Case 4's at 4-5 px per tick while the camera turns at 1.5 rad/s (1.3-4.4 px in 6 runs). Much further
+#: and the tracker drops the dot (it needs its radius + 2.5 px to the border): the loop is lost.
+BOUNDS_TOLERANCE_PX = {'case2_rot90_border': 2.0, 'case4_rot180_border': 5.0}
+#: Case 6 has no bounds: its image path must stay this far inside the image (its dots are 20-21 px).
+CASE6_MARGIN_PX = 15.0
+
+
+def run_soco(case: str, log_dir):
+    """(status, reason, trajectory of the true camera poses from enabling on, scenario)."""
+    path = resolve_case(case)
+    scenario = load_scenario(path)
+    processes = NodeProcesses(config_dir() / 'mock_demo.yaml', loop_parameters(path, scenario, 'soco'),
+                              log_dir=log_dir)
+    recorder = LoopRecorder(processes.domain_id)
+    try:
+        processes.start()
+        status, reason, _ = run_loop(recorder, processes, SERVO_TIMEOUT_S)
+        recorder.spin(0.2)
+    finally:
+        processes.stop()
+        recorder.close()
+    return status, reason, build_trajectory(recorder, scenario, recorder.enabled_at), scenario
+
+
+@pytest.mark.parametrize('case', ['case2_rot90_border', 'case4_rot180_border', 'case6_noncoplanar'])
+def test_soco_converges_through_ros_with_the_points_inside_the_bounds(case, tmp_path):
+    status, reason, trajectory, scenario = run_soco(case, tmp_path / 'logs')
+    assert status == 'converged', reason
+    metrics = trajectory_metrics(trajectory)
+    assert metrics['final_feature_error_px'] < 2 * scenario.convergence.feature_px
+    assert metrics['final_position_error_m'] < 2 * scenario.convergence.position_m
+    points = trajectory.features_px                    # (samples, n, 2) true projections
+    assert len(points) > 100                           # the whole run, sampled at the camera rate
+    if scenario.image_bounds is None:
+        width, height = trajectory.image_size
+        lo, hi = np.full(2, CASE6_MARGIN_PX), np.array([width, height]) - CASE6_MARGIN_PX
+    else:
+        u_min, v_min, u_max, v_max = scenario.image_bounds
+        lo = np.array([u_min, v_min]) - BOUNDS_TOLERANCE_PX[case]
+        hi = np.array([u_max, v_max]) + BOUNDS_TOLERANCE_PX[case]
+    outside = max((lo - points).max(), (points - hi).max())
+    assert outside <= 0, f'a point went {outside:.2f} px beyond the allowed band'

@@ -374,6 +374,25 @@ def test_hand_eye_publishes_the_twist_in_the_tool_frame(harness):
                                twist_adjoint(T_tool_camera) @ c.twist_from_msg(plain.twists[0]), atol=1e-9)
 
 
+def test_hand_eye_twist_stays_inside_the_velocity_limits_in_the_tool_frame(harness):
+    # a 0.5 m lever arm: ω of 0.2 rad/s alone would add up to 0.1 m/s to the tool's linear velocity
+    # (IBVS: at these limits SOCO's λ is infeasible from START; the scaling is the same for every method)
+    hand_eye = [0.0, 0.3, 0.4, 0.0, 0.0, 90.0]
+    limits = {'linear_velocity_limit': 0.01, 'angular_velocity_limit': 0.2, 'method': 'ibvs'}
+    plain, tool = harness(**limits), harness(hand_eye=hand_eye, tool_frame='crs_tool', **limits)
+    for h in (plain, tool):
+        h.feed(START, 0.2)
+    camera_twist, tool_twist = c.twist_from_msg(plain.twists[-1]), c.twist_from_msg(tool.twists[-1])
+    assert np.any(camera_twist), f'no motion: {plain.state()} {plain.values()["reason"]}'
+    adjoint = twist_adjoint(transform_from_xyz_rpy_deg(hand_eye[:3], hand_eye[3:]))
+    assert np.abs((adjoint @ camera_twist)[:3]).max() > 0.011           # unscaled it would exceed
+    assert np.abs(tool_twist[:3]).max() <= 0.01 + 1e-12 and np.abs(tool_twist[3:]).max() <= 0.2 + 1e-12
+    # the same motion, only slower: parallel to the re-expressed camera twist
+    np.testing.assert_allclose(np.cross(tool_twist[:3], (adjoint @ camera_twist)[:3]), 0.0, atol=1e-9)
+    scale = np.linalg.norm(tool_twist) / np.linalg.norm(adjoint @ camera_twist)
+    np.testing.assert_allclose(tool_twist, scale * (adjoint @ camera_twist), atol=1e-12)
+
+
 def test_status_reports_errors_and_the_answered_features_stamp(harness):
     h = harness()
     h.feed(START, 0.2)

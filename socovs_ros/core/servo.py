@@ -71,12 +71,14 @@ class ControllerConfig:
                               f'got {self.pbvs_rotation!r}')
         return self
 
-    def velocity_box(self) -> Tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) bounds of the twist (3.23), with masked axes pinned to 0; inf where unlimited."""
+    def velocity_box(self, masked: bool = True) -> Tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bounds of the twist (3.23), masked axes pinned to 0 unless not `masked`; inf where
+        unlimited."""
         lin = np.inf if self.linear_velocity_limit is None else self.linear_velocity_limit
         ang = np.inf if self.angular_velocity_limit is None else self.angular_velocity_limit
         upper = np.array([lin] * 3 + [ang] * 3) * 1.0
-        upper[~np.asarray(self.axis_mask, dtype=bool)] = 0.0
+        if masked:
+            upper[~np.asarray(self.axis_mask, dtype=bool)] = 0.0
         return -upper, upper
 
 

@@ -394,10 +394,15 @@ class VisualServoControllerNode(Node):
         return float(distances.max()), float(np.sqrt(np.mean(distances ** 2))), position, rotation
 
     def _publish_twist(self, twist: np.ndarray) -> float:
-        """Publish (in the tool frame with hand_eye) and return the stamp used."""
+        """Publish (in the tool frame with hand_eye) and return the stamp used.
+
+        With hand_eye the re-expressed twist is scaled uniformly back into the velocity limits (the
+        lever arm adds ω x t to the linear part); the axis mask holds in the camera frame."""
         frame = self.camera_frame
         if self.hand_eye is not None:
-            twist, frame = twist_adjoint(self.hand_eye) @ twist + 0.0, self.tool_frame
+            tool_twist = twist_adjoint(self.hand_eye) @ twist
+            twist = limit_twist(tool_twist, *self.settings.config.velocity_box(masked=False))
+            frame = self.tool_frame
         now = self.get_clock().now()
         self.twist_pub.publish(twist_msg(twist, now.to_msg(), frame))
         return now.nanoseconds * 1e-9

@@ -211,9 +211,9 @@ def evaluate_claims(runs, alpha_runs, lambda_runs, scale) -> list:
 
 CASE_NOTES = {
     'case1_general': 'translation and rotation; all three methods converge inside the image',
-    'case2_rot90_border': '90° about the optical axis, points 14-18 px from the border, bounds 10-500 px',
+    'case2_rot90_border': '90° about the optical axis, points 1 px inside the bounds 10-500 px',
     'case3_rot180': '179° about the optical axis (180° is a tie between both turning directions)',
-    'case4_rot180_border': '179° about the optical axis near the border, bounds 10-500 px',
+    'case4_rot180_border': '179° about the optical axis, points 1 px inside the bounds 10-500 px',
     'case5_ibvs_local_minimum': 'first IBVS stall of the seeded sweep (tilted desired view), rounded',
     'case6_noncoplanar': "90° about the optical axis, the paper's non-coplanar points",
     'case7_noisy_miscalibrated': "Case 1 with ±2 px noise and the paper's miscalibrated intrinsics",
@@ -341,6 +341,21 @@ its poses were chosen.
 |---|---|---|---:|---|---|"""
 
 CLAIMS_INTRO = """
+How the poses of Cases 2, 4 and 6 were chosen so that they also run through ROS (`make demo`, where a
+tracker measures rendered dots):
+- Case 6: from the goal's distance (1.5 m) the 90° turn takes the point at z = -0.1 m (1.4 m from the
+  camera, 252 px from the image centre) on a circle that passes 3.5 px from the border (SOCO and PBVS),
+  where no dot is whole. Starting 0.3 m further back keeps the image path 26 px inside the image
+  (1.6 m: 12 px, 1.7 m: 19 px; socovs-sim, SOCO), with room for the loop's latency; SOCO, IBVS and
+  PBVS all still converge.
+- Cases 2 and 4: the initial points sit 1 px inside the 10-500 px bounds (Case 2 at 1.025 m, Case 4
+  turned by 179° at 1.042 m; the camera 1 mm off the axis so that the square is centred on the bounds,
+  which are not centred on the principal point). Constraint (3.22) predicts one tick ahead, but through
+  ROS a command acts until the image it causes has been answered: from 18 px of room the points
+  overshot to 3.5 px from the border and were lost; with 1 px of room SOCO retreats from the first
+  tick. The dots are 10 mm (`target:`; the paper's points have no size): 6.9-9.8 px at every distance
+  of the runs, whole and measurable with their centre 10 px inside the image.
+
 Convergence thresholds: 0.5 px, 1 mm, 0.1° (experiments 0.5 px, 0.5 mm, 0.1°). Cases 7-8 (±2 px noise):
 2 px, 2 cm, 1°, about the steady-state jitter of the true pose of IBVS under that noise (with four points
 ±0.25 m at 1.5 m a sideways translation and a tilt nearly cancel in the image).

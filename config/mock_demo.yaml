@@ -34,7 +34,7 @@ visual_servo_controller:
   ros__parameters:
     method: soco
     rate_hz: 30.0
-    tick_on_features: false
+    tick_on_features: true      # answer every image at once (rate_hz = the camera's fps: Δt = 1/30 s)
     convergence_time_constant: 2.0
     lambda: 0.99
     gain: 0.125

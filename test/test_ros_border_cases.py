@@ -14,12 +14,12 @@ from socovs_ros.nodes.runtime import config_dir, resolve_case
 from socovs_ros.tools.demo import LoopRecorder, NodeProcesses, build_trajectory, loop_parameters, run_loop
 
 SERVO_TIMEOUT_S = 40.0
-#: (3.22) predicts one tick ahead, but the loop answers an image about two ticks later (camera ->
-#: tracker -> controller -> robot): a point that approaches a bound at s px per tick passes it by up
-#: to about 2 s. Case 2's points come at the bounds slowly (measured: 0.4-0.9 px past them in 5 runs),
-#: Case 4's at 4-5 px per tick while the camera turns at 1.5 rad/s (1.3-4.4 px in 6 runs). Much further
-#: and the tracker drops the dot (it needs its radius + 2.5 px to the border): the loop is lost.
-BOUNDS_TOLERANCE_PX = {'case2_rot90_border': 2.0, 'case4_rot180_border': 5.0}
+#: (3.22) predicts one tick ahead; the loop answers each image at once (tick_on_features in
+#: config/mock_demo.yaml), and the robot still moves on the previous twist while the image travels:
+#: measured 0.26 px (Case 2) and 0.40 px (Case 4) past the bounds. With the timer instead (up to one
+#: period more) Case 4 passed them by 1.3-4.4 px in 6 runs. Much further and the tracker drops the dot
+#: (it needs its radius + 2.5 px to the border): the loop is lost.
+BOUNDS_TOLERANCE_PX = {'case2_rot90_border': 2.0, 'case4_rot180_border': 2.0}
 #: Case 6 has no bounds: its image path must stay this far inside the image (its dots are 20-21 px).
 CASE6_MARGIN_PX = 15.0
 

@@ -385,16 +385,17 @@ class DotTracker:
         beyond `radius` + 1.5 px from the centroid (radius: the dot's major semi-axis, at most the one
         expected, so that a blob touching the dot, which stretches the measured one, is seen too).
         Pixels outside the image or excluded (not `usable`) are not judged (their coverage is 0)."""
-        n_ring = stencil.n_ring
-        u, v = stencil.u, stencil.v
-        background = planes[0, 0] + planes[0, 1] * u[:n_ring] + planes[0, 2] * v[:n_ring]
-        ring = (values[:n_ring] - background) / planes[1, 0]
-        du, dv = u[n_ring:] - centre[0], v[n_ring:] - centre[1]
-        outside = np.where(du * du + dv * dv > (radius + 1.5) ** 2, coverage, 0.0)
+        n_ring, limit = stencil.n_ring, self.options.max_foreign_coverage
+        ring = values[:n_ring] - planes[0] @ stencil.ring_basis      # off the background plane
         if usable is not None:
-            ring = np.where(usable[:n_ring], ring, 0.0)
-        limit = self.options.max_foreign_coverage
-        return bool(np.abs(ring).max(initial=0.0) <= limit and np.abs(outside).max(initial=0.0) <= limit)
+            ring *= usable[:n_ring]
+        if np.abs(ring).max(initial=0.0) > limit * abs(planes[1, 0]):
+            return False
+        # |p - centre|² > (radius + 1.5)², as r² - 2 u·cu - 2 v·cv > (radius + 1.5)² - |centre|²
+        cu, cv = centre
+        far = np.array([1.0, -2.0 * cu, -2.0 * cv], np.float32) @ stencil.disc_basis \
+            > (radius + 1.5) ** 2 - cu * cu - cv * cv
+        return not np.any(np.abs(coverage[far]) > limit)
 
     def _stencil(self, r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
         """The measurement stencil of these radii in images of this width; the ones used last are
@@ -645,10 +646,13 @@ class _Stencil:
     offsets: np.ndarray   # (N,) flat offsets in a row-major image of the stencil's width
     fit: np.ndarray       # (6, n_fit): @ values[:n_fit] = background plane (a, b, c), foreground plane
     moments: np.ndarray   # (6, N - n_ring): 1, u, v, u², uv, v² over the weight disc
+    ring_basis: np.ndarray  # (3, n_ring): 1, u, v over the ring (a plane there: plane @ ring_basis)
+    disc_basis: np.ndarray  # (3, N - n_ring): u² + v², u, v over the weight disc
 
     @property
     def nbytes(self) -> int:
-        return self.u.nbytes + self.v.nbytes + self.offsets.nbytes + self.fit.nbytes + self.moments.nbytes
+        return sum(a.nbytes for a in (self.u, self.v, self.offsets, self.fit, self.moments, self.ring_basis,
+                                      self.disc_basis))
 
     @staticmethod
     def of(r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
@@ -666,8 +670,10 @@ class _Stencil:
         fit[3:, n_ring:] = _plane_fit(u[n_ring:n_ring + n_inner], v[n_ring:n_ring + n_inner], inner_planar)
         uw, vw = u[n_ring:].astype(np.float32), v[n_ring:].astype(np.float32)
         moments = np.stack((np.ones_like(uw), uw, vw, uw * uw, uw * vw, vw * vw))
+        ring_basis = np.stack((np.ones(n_ring), u[:n_ring], v[:n_ring])).astype(np.float32)
         return _Stencil(R, inner_planar, n_ring, n_inner, n_ring + n_inner, u, v,
-                        v.astype(np.intp) * width + u, fit, moments)
+                        v.astype(np.intp) * width + u, fit, moments, ring_basis,
+                        np.stack((uw * uw + vw * vw, uw, vw)))
 
 
 def _plane_fit(u: np.ndarray, v: np.ndarray, planar: bool = True) -> Optional[np.ndarray]:

@@ -393,9 +393,10 @@ class DotTracker:
             return False
         # |p - centre|² > (radius + 1.5)², as r² - 2 u·cu - 2 v·cv > (radius + 1.5)² - |centre|²
         cu, cv = centre
-        far = np.array([1.0, -2.0 * cu, -2.0 * cv], np.float32) @ stencil.disc_basis \
+        far = np.array([1.0, -2.0 * cu, -2.0 * cv], np.float32) @ stencil.annulus_basis \
             > (radius + 1.5) ** 2 - cu * cu - cv * cv
-        return not np.any(np.abs(coverage[far]) > limit)
+        judged = coverage[stencil.n_inner:][far]
+        return judged.size == 0 or max(float(judged.max()), -float(judged.min())) <= limit
 
     def _stencil(self, r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
         """The measurement stencil of these radii in images of this width; the ones used last are
@@ -647,12 +648,12 @@ class _Stencil:
     fit: np.ndarray       # (6, n_fit): @ values[:n_fit] = background plane (a, b, c), foreground plane
     moments: np.ndarray   # (6, N - n_ring): 1, u, v, u², uv, v² over the weight disc
     ring_basis: np.ndarray  # (3, n_ring): 1, u, v over the ring (a plane there: plane @ ring_basis)
-    disc_basis: np.ndarray  # (3, N - n_ring): u² + v², u, v over the weight disc
+    annulus_basis: np.ndarray  # (3, N - n_fit): u² + v², u, v over the weight disc outside the inner one
 
     @property
     def nbytes(self) -> int:
         return sum(a.nbytes for a in (self.u, self.v, self.offsets, self.fit, self.moments, self.ring_basis,
-                                      self.disc_basis))
+                                      self.annulus_basis))
 
     @staticmethod
     def of(r_weight: int, r_inner: int, R: int, width: int) -> '_Stencil':
@@ -673,7 +674,7 @@ class _Stencil:
         ring_basis = np.stack((np.ones(n_ring), u[:n_ring], v[:n_ring])).astype(np.float32)
         return _Stencil(R, inner_planar, n_ring, n_inner, n_ring + n_inner, u, v,
                         v.astype(np.intp) * width + u, fit, moments, ring_basis,
-                        np.stack((uw * uw + vw * vw, uw, vw)))
+                        np.ascontiguousarray(np.stack((uw * uw + vw * vw, uw, vw))[:, n_inner:]))
 
 
 def _plane_fit(u: np.ndarray, v: np.ndarray, planar: bool = True) -> Optional[np.ndarray]:

@@ -39,7 +39,8 @@ from socovs_ros.core.servo import ServoGoal, ServoMeasurement
 from socovs_ros.nodes.conversions import RECORD_QOS
 from socovs_ros.nodes.runtime import config_dir, resolve_case
 from socovs_ros.nodes.targets import dot_target
-from socovs_ros.tools.demo import LoopRecorder, NodeProcesses, loop_parameters, ros_environment
+from socovs_ros.tools.demo import (LoopRecorder, NodeProcesses, loop_parameters, private_domain_id,
+                                   release_domain_id, ros_environment)
 from socovs_ros.vision.renderer import RenderOptions, render_target
 from socovs_ros.vision.tracker import DotTracker
 
@@ -144,12 +145,9 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
     finally:
         processes.stop()
         recorder.close()
-    answered = {}     # image stamp text -> (controller receive time s, twist stamp s), the first twist
-    for _, state, v in recorder.statuses[statuses_before:]:
-        if state == 'servoing' and v['features_stamp'] not in answered:
-            answered[v['features_stamp']] = (float(v['features_received']), float(v['twist_stamp']))
-    # images stamped inside the window, as text exactly as the nodes write them
-    images = [f'{t:.9f}' for t, _ in recorder.poses[poses_before:] if start <= t <= end - 0.5]
+    answered = {k: (float(v['features_received']), float(v['twist_stamp']))
+                for k, v in first_answers(recorder.statuses[statuses_before:]).items()}
+    images = window_images(recorder.poses[poses_before:], start, end)
     both = [k for k in images if k in tracked and k in answered]
     stamp = np.array([float(k) for k in both])
     t_received, tracking_ms = np.array([tracked[k] for k in both]).reshape(-1, 2).T
@@ -166,16 +164,14 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
 
 def chain_run(fps: float, seconds: float) -> dict:
     """The bare rclpy chain (bench/ros_chain.py) at `fps` for `seconds`: latency and unanswered images."""
+    domain = private_domain_id()
+    env = ros_environment(domain)
+    processes = [subprocess.Popen([sys.executable, '-m', 'bench.ros_chain', role, str(fps)], env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  start_new_session=True)
+                 for role in ('controller', 'tracker', 'camera')]
     recorder = None
-    processes = []
     try:
-        from socovs_ros.tools.demo import private_domain_id, release_domain_id
-        domain = private_domain_id()
-        env = ros_environment(domain)
-        processes = [subprocess.Popen([sys.executable, '-m', 'bench.ros_chain', role, str(fps)], env=env,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                      start_new_session=True)
-                     for role in ('controller', 'tracker', 'camera')]
         recorder = LoopRecorder(domain)
         if not recorder.spin_until(lambda: len(recorder.statuses) > 10, 30.0):
             raise RuntimeError('the bare rclpy chain did not start')
@@ -192,14 +188,28 @@ def chain_run(fps: float, seconds: float) -> dict:
             process.wait(10)
         if recorder is not None:
             recorder.close()
-            release_domain_id(domain)
-    answered = {}
-    for _, _, v in recorder.statuses[statuses_before:]:
-        answered.setdefault(v['features_stamp'], float(v['twist_stamp']))
-    images = [f'{t:.9f}' for t, _ in recorder.poses[poses_before:] if start <= t <= end - 0.5]
+        release_domain_id(domain)
+    answered = {k: float(v['twist_stamp'])
+                for k, v in first_answers(recorder.statuses[statuses_before:]).items()}
+    images = window_images(recorder.poses[poses_before:], start, end)
     both = [k for k in images if k in answered]
     return {'images': len(images), 'not_answered': len(images) - len(both),
             'latency_ms': np.array([(answered[k] - float(k)) * 1e3 for k in both])}
+
+
+def first_answers(statuses) -> dict:
+    """Image stamp text -> the values of the first 'servoing' controller status that answered it."""
+    answered = {}
+    for _, state, values in statuses:
+        if state == 'servoing':
+            answered.setdefault(values['features_stamp'], values)
+    return answered
+
+
+def window_images(poses, start: float, end: float) -> list:
+    """The stamps of the images (one camera pose each) inside [start, end - 0.5 s], as the nodes write
+    them (text)."""
+    return [f'{t:.9f}' for t, _ in poses if start <= t <= end - 0.5]
 
 
 def _states(statuses) -> dict:

@@ -24,9 +24,6 @@ from socovs_ros.nodes.conversions import RECORD_QOS
 from socovs_ros.nodes.feature_tracker import OUTPUT_QOS
 from socovs_ros.nodes.visual_servo_controller import COMMAND_QOS, TRACKER_QOS
 
-#: The status topic bench_ros.py reads the stamps from (the real controller's is the same name).
-STATUS_TOPIC = 'visual_servo_controller/status'
-
 
 def _stamp_text(stamp) -> str:
     return f'{stamp.sec + stamp.nanosec * 1e-9:.9f}'

@@ -1,17 +1,17 @@
 """Cases 2, 4 and 6 through ROS: the image paths near the border, with the demo's settings.
 
-The three nodes run as separate processes on a private ROS_DOMAIN_ID (leased by NodeProcesses, as
-socovs-demo does), with config/mock_demo.yaml as `make demo` uses it (τ = 2 s at 30 Hz). The recorded
-true camera poses give the true image points of the whole run: SOCO must converge and keep every point
-inside the case's image bounds (Case 6, without bounds: inside the image, with room for a whole dot).
+The three nodes run as separate processes on a private ROS_DOMAIN_ID (test_ros_loop.Loop, leased by
+NodeProcesses as socovs-demo does), with config/mock_demo.yaml as `make demo` uses it (τ = 2 s at
+30 Hz). The recorded true camera poses give the true image points of the whole run: SOCO must
+converge and keep every point inside the case's image bounds (Case 6, without bounds: inside the
+image, with room for a whole dot).
 """
 import numpy as np
 import pytest
 
 from socovs_ros.core.metrics import trajectory_metrics
-from socovs_ros.core.scenario import load_scenario
-from socovs_ros.nodes.runtime import config_dir, resolve_case
-from socovs_ros.tools.demo import LoopRecorder, NodeProcesses, build_trajectory, loop_parameters, run_loop
+from socovs_ros.tools.demo import build_trajectory
+from test_ros_loop import Loop
 
 SERVO_TIMEOUT_S = 40.0
 #: (3.22) predicts one tick ahead; the loop answers each image at once (tick_on_features in
@@ -26,19 +26,13 @@ CASE6_MARGIN_PX = 15.0
 
 def run_soco(case: str, log_dir):
     """(status, reason, trajectory of the true camera poses from enabling on, scenario)."""
-    path = resolve_case(case)
-    scenario = load_scenario(path)
-    processes = NodeProcesses(config_dir() / 'mock_demo.yaml', loop_parameters(path, scenario, 'soco'),
-                              log_dir=log_dir)
-    recorder = LoopRecorder(processes.domain_id)
+    run = Loop(case, 'soco', log_dir=log_dir, fast=False)
     try:
-        processes.start()
-        status, reason, _ = run_loop(recorder, processes, SERVO_TIMEOUT_S)
-        recorder.spin(0.2)
+        status, reason = run.servo(SERVO_TIMEOUT_S)
+        run.recorder.spin(0.2)
     finally:
-        processes.stop()
-        recorder.close()
-    return status, reason, build_trajectory(recorder, scenario, recorder.enabled_at), scenario
+        run.close()
+    return status, reason, build_trajectory(run.recorder, run.scenario, run.recorder.enabled_at), run.scenario
 
 
 @pytest.mark.parametrize('case', ['case2_rot90_border', 'case4_rot180_border', 'case6_noncoplanar'])

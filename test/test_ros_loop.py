@@ -17,11 +17,14 @@ SERVO_TIMEOUT_S = 30.0
 
 
 class Loop:
+    """The three nodes on a private domain; `fast`: τ = 1 s (FAST) instead of the parameters file's."""
+
     def __init__(self, case, method, extra=None, params_file='mock_demo.yaml', mock=None, tracker=None,
-                 log_dir=None):
+                 log_dir=None, fast=True):
         self.path = resolve_case(case)
         self.scenario = load_scenario(self.path)
-        parameters = loop_parameters(self.path, self.scenario, method, {**FAST, **(extra or {})},
+        speed = FAST if fast else {}
+        parameters = loop_parameters(self.path, self.scenario, method, {**speed, **(extra or {})},
                                      scenario_controller=params_file == 'mock_demo.yaml')
         parameters['mock_camera_robot'].update(mock or {})
         parameters['feature_tracker'].update(tracker or {})

@@ -178,7 +178,7 @@ class VisualServoControllerNode(Node):
         self.hand_eye = pose_parameter(fixed['hand_eye'], 'hand_eye')
         self.tool_frame = fixed['tool_frame']
         self.enabled = bool(fixed['start_enabled'])
-        self.camera = self.controller = self.goal = self.measurement = None
+        self.controller = self.goal = self.measurement = None
         self.camera_info = CameraInfoReader()
         self.captured_goal: Optional[ServoGoal] = None
         self.camera_frame = ''
@@ -256,6 +256,11 @@ class VisualServoControllerNode(Node):
         return ServoGoal(features, in_camera[:, 2], pose)
 
     # ------------------------------------------------------------------------------- inputs
+    @property
+    def camera(self):
+        """The intrinsics of the newest valid CameraInfo (None before one arrived)."""
+        return self.camera_info.camera
+
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
@@ -267,7 +272,6 @@ class VisualServoControllerNode(Node):
             return
         self.camera_frame = self.camera_frame or msg.header.frame_id
         if changed:
-            self.camera = self.camera_info.camera
             self._build_controller()
 
     def _on_features(self, msg: PolygonStamped) -> None:

@@ -65,3 +65,25 @@ def test_the_simulated_loop_applies_each_command_latency_s_late():
     assert np.allclose(P[2], integrate_twist(P[1], V[0], 0.05), atol=1e-12)
     # [t2, t3): command 0 for 0.05 s more, then command 1
     assert np.allclose(P[3], integrate_twist(integrate_twist(P[2], V[0], 0.05), V[1], 0.05), atol=1e-12)
+
+
+#: the paper's cases on exact data (no error in the loop), the whole model assumed by robust SOCO
+PAPER_CASES = ('case1_general', 'case2_rot90_border', 'case3_rot180', 'case4_rot180_border',
+               'case6_noncoplanar')
+
+
+@pytest.mark.parametrize('case', PAPER_CASES)
+def test_robust_soco_keeps_nominal_socos_paths_and_ticks_on_the_paper_cases(case):
+    """Issue #9: robust SOCO converges, its camera and image paths within 10% of nominal SOCO's and its
+    ticks within 1.3x (the table 'The price of each bound' in docs/robustness.md)."""
+    scenario = f'config/cases/{case}.yaml'
+    nominal = simulate(load_scenario(scenario, [])).metrics
+    robust = simulate(load_scenario(scenario, [MODEL % ''])).metrics
+    print(f'{case}: ticks {robust["steps"]} / {nominal["steps"]}, camera path '
+          f'{robust["camera_path_m"]:.4f} / {nominal["camera_path_m"]:.4f} m, image path '
+          f'{robust["feature_path_px_mean"]:.1f} / {nominal["feature_path_px_mean"]:.1f} px')
+    assert nominal['status'] == robust['status'] == 'converged'
+    assert robust['steps'] <= 1.3 * nominal['steps']
+    assert robust['camera_path_m'] == pytest.approx(nominal['camera_path_m'], rel=0.10)
+    assert robust['feature_path_px_mean'] == pytest.approx(nominal['feature_path_px_mean'], rel=0.10)
+    assert robust['visibility_violated'] is not True

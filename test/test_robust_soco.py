@@ -13,7 +13,7 @@ from socovs_ros.core.interaction import pixel_interaction_matrix
 from socovs_ros.core.methods import make_controller
 from socovs_ros.core.pose import (integrate_twist, points_in_frame, pose_error,
                                   pose_jacobian, pose_vector, transform_from_xyz_rpy_deg)
-from socovs_ros.core.robust_soco import RobustSocoController
+from socovs_ros.core.robust_soco import RobustSocoController, stretch_to_robust_cone
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.core.servo import ControllerConfig, ServoGoal, ServoMeasurement
 from socovs_ros.core.soco import SocoController
@@ -277,3 +277,60 @@ def test_a_recorded_stop_counts_as_a_zero_command_in_the_pending_motion():
     controller.record_stop()                        # the supervisor commanded zero instead of a fourth
     stopped = controller.pending_displacement()
     assert np.all(np.abs(stopped) < np.abs(moving))
+
+
+def smallest_stretch_by_search(E, a, b, bound, top=100.0):
+    """The smallest κ in [1, top] with ‖E + κ a‖ + κ b ≤ bound by a grid and bisection (None: none)."""
+    grid = np.linspace(1.0, top, 20001)
+    ok = np.linalg.norm(E[None, :] + grid[:, None] * a[None, :], axis=1) + grid * b <= bound
+    if not ok.any():
+        return None
+    k = int(np.argmax(ok))
+    if k == 0:
+        return 1.0
+    lo, hi = grid[k - 1], grid[k]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if np.linalg.norm(E + mid * a) + mid * b <= bound else (mid, hi)
+    return hi
+
+
+def test_the_stretch_to_the_robust_cone_is_the_smallest_one_a_search_finds():
+    """stretch_to_robust_cone against a grid search: found where the search finds one, the same κ, and
+    the robust (3.17) holds for it in floating point; None where no κ in [1, 100] meets it."""
+    rng = np.random.default_rng(11)
+    found = none = 0
+    for _ in range(400):
+        E = rng.normal(size=14)
+        lam = rng.uniform(0.5, 0.99)
+        # a step that decreases the nominal error by about (1 - λ), perturbed; a worst error b of it
+        a = -(1.0 - lam) * E * rng.uniform(0.2, 1.5) + rng.normal(scale=0.3 * (1.0 - lam), size=14)
+        b = rng.uniform(0.0, 0.6) * np.linalg.norm(a)
+        bound = lam * np.linalg.norm(E)
+        kappa, reference = stretch_to_robust_cone(E, a, b, bound), smallest_stretch_by_search(E, a, b, bound)
+        if reference is None or reference > 99.0:
+            assert kappa is None or kappa > 99.0
+            none += 1
+            continue
+        assert kappa is not None and kappa == pytest.approx(reference, rel=1e-6)
+        assert np.linalg.norm(E + kappa * a) + kappa * b <= bound
+        found += 1
+    assert found > 100 and none > 20      # both outcomes are exercised
+
+
+def test_the_robust_tick_takes_the_nominal_direction_further_where_that_meets_every_robust_row():
+    """Away from the bounds and the limits, robust SOCO's twist is nominal SOCO's, stretched (κ > 1): the
+    same direction, so the same path (docs/robustness.md, the price of each bound)."""
+    goal = goal_at(pose([0.0, 0.0, -1.5], [0, 0, 0]))
+    for start in (pose([0.0, 0.0, -1.5], [0, 0, 179.0]), pose([-0.4, 0.0, -2.1], [8.0, 6.0, 70.0])):
+        m = seen_at(start)
+        twists = []
+        for u in (MODEL, None):
+            controller = make_controller(ControllerConfig(dt=DT, uncertainty=u), CAMERA)
+            controller.set_goal(goal)
+            out = controller.compute(m)
+            assert out.status == 'ok' and out.achieved_rate == 0.99
+            twists.append(np.asarray(out.twist))
+        kappa = np.linalg.norm(twists[0]) / np.linalg.norm(twists[1])
+        assert kappa > 1.0
+        assert np.allclose(twists[0], kappa * twists[1], atol=1e-9 * np.linalg.norm(twists[0]))

@@ -20,17 +20,32 @@ the second-order cone (without latency D = 0 and y_e is y). Bounding |d| by y + 
 make (3.17) depend on the previous command and, measured, makes the loop chatter. The derivations and the
 bound each constraint guarantees are in docs/robustness.md.
 
-Two phases per tick: ρ is held at 0 (its column is 0 in (3.17)); when that is infeasible, the same
-program with ρ in (3.17) and the objective ρ + ε(α τ_c + τ_s) gives the fastest decrease feasible inside
-the limits (velocity, visibility): the tick is 'ok' with `reduced_rate` and the achieved λ + ρ. When
-even ρ = 1 - λ (no decrease) is infeasible, or Clarabel fails, the tick is 'infeasible' / 'solver_failed'.
-The visibility rows are in both phases: no fallback drops them. Nominal SOCO (no uncertainty, no
-latency) runs core.soco's program and only its 'infeasible' ticks come here, with R = 0 and D = 0.
+The nominal direction first: each tick starts with nominal SOCO's own program (core.soco, on the believed
+L), whose displacement d_n is optimal for (3.16) under the nominal (3.17). The robust (3.17) for κ d_n,
+‖E + κ a‖ + κ b ≤ λσ with a = [G d_n; w L̂ d_n] and b = w ‖R |d_n|‖, is a scalar quadratic in κ
+(`stretch_to_robust_cone`): the smallest κ ≥ 1 that meets it takes the same direction further, until the
+worst-case error decreases at λ. When κ d_n also passes the robust (3.22) (with D) and (3.23), exactly
+as the program states them (`RobustSocoProblem.admits`), it is the tick's command: every robust
+constraint holds for it, and it keeps nominal SOCO's path (the direction field is the same; only the
+step is longer). Otherwise the robust program below is solved. The nominal direction is not tried
+while the last robust solution has a visibility or velocity row active (the border, the limits), nor
+for NOMINAL_RETRY ticks after it last failed: each try costs a nominal solve. The choice only costs
+or saves time: the command always meets every robust row.
+
+Two phases per tick of the program: ρ is held at 0 (its column is 0 in (3.17)); when that is
+infeasible, the same program with ρ in (3.17) and the objective ρ + ε(α τ_c + τ_s) gives the fastest
+decrease feasible inside the limits (velocity, visibility): the tick is 'ok' with `reduced_rate` and the
+achieved λ + ρ. When even ρ = 1 - λ (no decrease) is infeasible, or Clarabel fails, the tick is
+'infeasible' / 'solver_failed'. The visibility rows are in both phases: no fallback drops them. Nominal
+SOCO (no uncertainty, no latency) runs core.soco's program and only its 'infeasible' ticks come here,
+with R = 0 and D = 0.
 
 Scaling as in core.soco: every right-hand side over σ = ‖[e_c; w e_s]‖, the twist multiplied back; the
 scaled visibility bounds capped at VISIBILITY_CAP/w + (|L̂| + R)|D|/σ and the velocity bounds at
 VELOCITY_CAP/Δt, bounds the cone (3.17) already implies (so the feasible set is unchanged).
 """
+import math
+
 import clarabel
 import numpy as np
 from scipy import sparse
@@ -45,6 +60,11 @@ from socovs_ros.core.uncertainty import Uncertainty, delay_pieces, interaction_b
 REDUCED_RATE_EPSILON = 1e-4
 #: an achieved λ + ρ at or above 1 - this is no decrease at all: 'infeasible'
 NO_DECREASE = 1e-6
+#: a row of (3.22) or (3.23) with less slack than this (over σ) in the robust solution is active
+ACTIVE_SLACK = 1e-6
+#: ticks the nominal direction is not tried after it failed (measured on the bench's border runs:
+#: after a failure the next tries mostly fail too, until the points leave the border)
+NOMINAL_RETRY = 8
 #: commands remembered for the latency prediction (latency up to this many Δt)
 HISTORY = 64
 
@@ -213,7 +233,21 @@ class RobustSocoProblem:
             raise ControlFailure('solver_failed',
                                  f'Clarabel did not solve the robust SOCO tick: {solution.status}')
         x = np.asarray(solution.x)
+        self.bound_active = bool(np.min(solution.s[self.vis:self.rho], initial=np.inf) < ACTIVE_SLACK)
         return self.T @ x[self.X], solution.iterations, max(0.0, float(x[self.RHO]))
+
+    def admits(self, twist, delta, L, R, s, noise_px) -> bool:
+        """Whether a twist and the displacement δ = D + d it ends at meet the robust (3.22) and (3.23)
+        exactly as the program states them, unscaled (no coordinate may be outside in the worst case)."""
+        if self.visibility:
+            slack_hi, slack_lo = self.s_hi - noise_px - s, s - noise_px - self.s_lo
+            if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
+                return False
+            moved, worst = L @ delta, R @ np.abs(delta)
+            if np.any(moved + worst > slack_hi) or np.any(worst - moved > slack_lo):
+                return False
+        twist = np.asarray(twist)[self.bounded]
+        return bool(np.all(twist <= self.v_hi) and np.all(twist >= self.v_lo))
 
     def _fresh(self, data):
         self.fresh_solves += 1
@@ -221,6 +255,32 @@ class RobustSocoProblem:
         self.solver = clarabel.DefaultSolver(self.P, self.q.copy(), A, self.b.copy(), self.cones,
                                              self.settings)
         return self.solver.solve()
+
+
+def stretch_to_robust_cone(E: np.ndarray, a: np.ndarray, b: float, bound: float):
+    """The smallest κ ≥ 1 with ‖E + κ a‖ + κ b ≤ bound (the robust (3.17) for κ d), or None.
+
+    E = [e_c; w e_s], a = [G d; w L̂ d], b = w ‖R |d|‖, bound = λσ. For bound - κ b ≥ 0 the inequality
+    is q(κ) = (‖a‖² - b²) κ² + 2 (E·a + bound b) κ + ‖E‖² - bound² ≤ 0; ‖E‖ > bound, so q(0) > 0 and the
+    κ that meet it form one interval (the left side is convex in κ). The root is moved 1e-9 inside and
+    the inequality verified in floating point.
+    """
+    EE, Ea, aa = float(E @ E), float(E @ a), float(a @ a)
+    a2, half, c = aa - b * b, Ea + bound * b, EE - bound * bound
+    disc = half * half - a2 * c
+    if a2 > 0.0 and disc >= 0.0 and half < 0.0:     # a convex q: the interval between its two roots
+        low, high = (-half - math.sqrt(disc)) / a2, (-half + math.sqrt(disc)) / a2
+    elif a2 < 0.0:                                  # concave, q(0) > 0: from its positive root on
+        low, high = (-half - math.sqrt(disc)) / a2, math.inf
+    elif a2 == 0.0 and half < 0.0:
+        low, high = -c / (2.0 * half), math.inf
+    else:
+        return None
+    kappa = max(1.0, low * (1.0 + 1e-9))
+    if kappa > high or kappa * b > bound \
+            or math.sqrt(max(0.0, EE + 2.0 * kappa * Ea + kappa * kappa * aa)) + kappa * b > bound:
+        return None
+    return kappa
 
 
 class RobustSocoController(SocoController):
@@ -236,6 +296,8 @@ class RobustSocoController(SocoController):
     def reset(self) -> None:
         super().reset()
         self._history = []
+        self._robust_bound = False        # the last robust solution had a (3.22)/(3.23) row active
+        self._nominal_wait = 0            # ticks before the nominal direction is tried again
 
     def _apply_config(self) -> None:
         super()._apply_config()
@@ -243,7 +305,7 @@ class RobustSocoController(SocoController):
         self._latency = self._uncertainty.latency_s
         structure = self._structure
         if structure != getattr(self, '_robust_structure', None):
-            self._robust_structure, self._robust = structure, None
+            self._robust_structure, self._robust, self._robust_bound = structure, None, False
 
     def set_latency(self, latency_s: float) -> None:
         """The latency (s) of the next ticks' commands, instead of config.uncertainty.latency_s."""
@@ -298,7 +360,7 @@ class RobustSocoController(SocoController):
                     raise
             R = np.zeros_like(L)
         else:
-            L, R = interaction_bounds(self.camera, features, depths, u)
+            L_nominal, (L, R) = L, interaction_bounds(self.camera, features, depths, u)
         delayed = self._latency > 0.0
         if self._robust is None or self._robust.delayed != delayed:
             self._robust = RobustSocoProblem(len(features), np.eye(6)[:, self._free], self._v_lower,
@@ -307,10 +369,19 @@ class RobustSocoController(SocoController):
                 self._weight, self.alpha, u.noise_px)
         iterations = 0
         if robust:
+            if self._nominal_wait:
+                self._nominal_wait -= 1
+            elif not self._robust_bound:
+                twist, iterations = self._stretched_nominal(features, depths, L_nominal, tick)
+                if twist is not None:
+                    self._rate, self._relaxed = lam, 0
+                    return twist, iterations
+                self._nominal_wait = NOMINAL_RETRY
             try:
-                twist, iterations, _ = self._robust.solve(*tick, reduced=False)
+                twist, more, _ = self._robust.solve(*tick, reduced=False)
                 self._rate, self._relaxed = lam, self._robust.relaxed
-                return (twist * sigma).tolist(), iterations
+                self._robust_bound = self._robust.bound_active
+                return (twist * sigma).tolist(), iterations + more
             except ControlFailure as exc:
                 if exc.status != 'infeasible':
                     raise
@@ -320,3 +391,20 @@ class RobustSocoController(SocoController):
             raise ControlFailure('infeasible', f'no feasible decrease (lambda {self._rate:.6g} >= 1) inside '
                                  'the velocity and visibility limits')
         return (twist * sigma).tolist(), iterations + more
+
+    def _stretched_nominal(self, features, depths, L_nominal, tick):
+        """(twist, iterations) of nominal SOCO's direction stretched to the robust (3.17), when it meets
+        every robust row (module docstring); (None, iterations spent) when it does not."""
+        e_c, e_s, G, L, R, s, D, sigma, degenerate, dt, lam, w = tick[:12]
+        try:
+            twist, iterations = super()._solve_tick(features, depths, e_c, e_s, G, L_nominal, s, sigma,
+                                                    degenerate)
+        except ControlFailure:   # infeasible or unsolved under the nominal model: the robust program decides
+            return None, 0
+        twist = np.asarray(twist)
+        d = twist * dt
+        kappa = stretch_to_robust_cone(np.concatenate((e_c, w * e_s)), np.concatenate((G @ d, w * (L @ d))),
+                                       w * float(np.linalg.norm(R @ np.abs(d))), lam * sigma)
+        if kappa is None or not self._robust.admits(kappa * twist, D + kappa * d, L, R, s, tick[13]):
+            return None, iterations
+        return (kappa * twist).tolist(), iterations

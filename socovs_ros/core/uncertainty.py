@@ -58,18 +58,6 @@ class Uncertainty:
 UNCERTAINTY_KEYS = tuple(f.name for f in fields(Uncertainty))
 
 
-def _product(a_lo: float, a_hi: float, b_lo: float, b_hi: float) -> Tuple[float, float]:
-    """Interval product [a] * [b]."""
-    p, q, r, t = a_lo * b_lo, a_lo * b_hi, a_hi * b_lo, a_hi * b_hi
-    return min(p, q, r, t), max(p, q, r, t)
-
-
-def _square(a_lo: float, a_hi: float) -> Tuple[float, float]:
-    """Interval square [a]²."""
-    p, q = a_lo * a_lo, a_hi * a_hi
-    return (0.0 if a_lo < 0.0 < a_hi else min(p, q)), max(p, q)
-
-
 def interaction_bounds(camera: PinholeCamera, uv: np.ndarray, depths: np.ndarray,
                        uncertainty: Uncertainty) -> Tuple[np.ndarray, np.ndarray]:
     """(centre, radius), each (2n x 6): every true pixel L (eq. 2.1) lies in centre ± radius.
@@ -79,28 +67,39 @@ def interaction_bounds(camera: PinholeCamera, uv: np.ndarray, depths: np.ndarray
         v̇ = [0, -f_y/Z, v̄/Z, f_y + v̄²/f_y, -ū v̄/f_x, -f_y ū/f_x] v_c
     evaluated in interval arithmetic over ū ∈ u_measured - c ± (principal_px + noise_px),
     f_true ∈ [f/(1 + focal_rel), f/(1 - focal_rel)], 1/Z_true ∈ [1/(Z(1 + depth_rel)), 1/(Z(1 - depth_rel))]
-    (each factor's interval taken independently: a safe, slightly loose hull). Plain floats: a few
-    dozen operations per point.
+    (each factor's interval taken independently: a safe, slightly loose hull). Plain floats, the signs
+    of f and Z known (positive): a few dozen operations per point, the tick's hot path.
     """
     rf, rc, rz = uncertainty.focal_rel, uncertainty.principal_px + uncertainty.noise_px, uncertainty.depth_rel
-    fx = (camera.fx / (1.0 + rf), camera.fx / (1.0 - rf))
-    fy = (camera.fy / (1.0 + rf), camera.fy / (1.0 - rf))
-    ifx, ify = (1.0 / fx[1], 1.0 / fx[0]), (1.0 / fy[1], 1.0 / fy[0])
+    fx0, fx1 = camera.fx / (1.0 + rf), camera.fx / (1.0 - rf)
+    fy0, fy1 = camera.fy / (1.0 + rf), camera.fy / (1.0 - rf)
+    ifx0, ifx1, ify0, ify1 = 1.0 / fx1, 1.0 / fx0, 1.0 / fy1, 1.0 / fy0
+    fx_fy0, fx_fy1, fy_fx0, fy_fx1 = fx0 * ify0, fx1 * ify1, fy0 * ifx0, fy1 * ifx1   # f_x/f_y, f_y/f_x
     lo, hi = [], []
     for (u, v), z in zip(np.asarray(uv, dtype=float).reshape(-1, 2).tolist(),
                          np.asarray(depths, dtype=float).reshape(-1).tolist()):
-        iz = (1.0 / (z * (1.0 + rz)), 1.0 / (z * (1.0 - rz)))
-        ub, vb = (u - camera.cx - rc, u - camera.cx + rc), (v - camera.cy - rc, v - camera.cy + rc)
-        uz, vz, uvb = _product(*ub, *iz), _product(*vb, *iz), _product(*ub, *vb)
-        uv_fy, uv_fx = _product(*uvb, *ify), _product(*uvb, *ifx)
-        u2_fx, v2_fy = _product(*_square(*ub), *ifx), _product(*_square(*vb), *ify)
-        fx_v_fy, fy_u_fx = _product(*fx, *_product(*vb, *ify)), _product(*fy, *_product(*ub, *ifx))
-        #         -f_x/Z             0    ū/Z    ū v̄/f_y   -(f_x + ū²/f_x)       f_x v̄/f_y
-        lo.append((-fx[1] * iz[1], 0.0, uz[0], uv_fy[0], -(fx[1] + u2_fx[1]), fx_v_fy[0]))
-        hi.append((-fx[0] * iz[0], 0.0, uz[1], uv_fy[1], -(fx[0] + u2_fx[0]), fx_v_fy[1]))
-        #         0    -f_y/Z           v̄/Z    f_y + v̄²/f_y        -ū v̄/f_x    -f_y ū/f_x
-        lo.append((0.0, -fy[1] * iz[1], vz[0], fy[0] + v2_fy[0], -uv_fx[1], -fy_u_fx[1]))
-        hi.append((0.0, -fy[0] * iz[0], vz[1], fy[1] + v2_fy[1], -uv_fx[0], -fy_u_fx[0]))
+        iz0, iz1 = 1.0 / (z * (1.0 + rz)), 1.0 / (z * (1.0 - rz))
+        u0, u1 = u - camera.cx - rc, u - camera.cx + rc
+        v0, v1 = v - camera.cy - rc, v - camera.cy + rc
+        # [a] [p] for p > 0: a0 p0 or a0 p1 (a0 < 0), a1 p1 or a1 p0 (a1 < 0)
+        uz0, uz1 = u0 * (iz0 if u0 >= 0.0 else iz1), u1 * (iz1 if u1 >= 0.0 else iz0)
+        vz0, vz1 = v0 * (iz0 if v0 >= 0.0 else iz1), v1 * (iz1 if v1 >= 0.0 else iz0)
+        p, q, r, t = u0 * v0, u0 * v1, u1 * v0, u1 * v1
+        uv0, uv1 = min(p, q, r, t), max(p, q, r, t)
+        uv_fy0, uv_fy1 = uv0 * (ify0 if uv0 >= 0.0 else ify1), uv1 * (ify1 if uv1 >= 0.0 else ify0)
+        uv_fx0, uv_fx1 = uv0 * (ifx0 if uv0 >= 0.0 else ifx1), uv1 * (ifx1 if uv1 >= 0.0 else ifx0)
+        p, q = u0 * u0, u1 * u1
+        u2_fx0, u2_fx1 = (0.0 if u0 < 0.0 < u1 else min(p, q)) * ifx0, max(p, q) * ifx1
+        p, q = v0 * v0, v1 * v1
+        v2_fy0, v2_fy1 = (0.0 if v0 < 0.0 < v1 else min(p, q)) * ify0, max(p, q) * ify1
+        fvf0, fvf1 = v0 * (fx_fy0 if v0 >= 0.0 else fx_fy1), v1 * (fx_fy1 if v1 >= 0.0 else fx_fy0)
+        fuf0, fuf1 = u0 * (fy_fx0 if u0 >= 0.0 else fy_fx1), u1 * (fy_fx1 if u1 >= 0.0 else fy_fx0)
+        #         -f_x/Z        0    ū/Z  ū v̄/f_y  -(f_x + ū²/f_x)   f_x v̄/f_y
+        lo.append((-fx1 * iz1, 0.0, uz0, uv_fy0, -(fx1 + u2_fx1), fvf0))
+        hi.append((-fx0 * iz0, 0.0, uz1, uv_fy1, -(fx0 + u2_fx0), fvf1))
+        #         0    -f_y/Z      v̄/Z  f_y + v̄²/f_y    -ū v̄/f_x  -f_y ū/f_x
+        lo.append((0.0, -fy1 * iz1, vz0, fy0 + v2_fy0, -uv_fx1, -fuf1))
+        hi.append((0.0, -fy0 * iz0, vz1, fy1 + v2_fy1, -uv_fx0, -fuf0))
     lo, hi = np.array(lo), np.array(hi)
     return 0.5 * (lo + hi), 0.5 * (hi - lo)
 

@@ -4,7 +4,9 @@
 - tick: closed loops on the paper camera and square (exact projections, exact rigid-body motion),
   driven by robust SOCO (the model of docs/robustness.md); at every tick both controllers answer the
   same measurement, taking turns at being first; times are time.perf_counter around `compute()`.
-  Target: robust / nominal median ≤ 1.5x.
+  Target: robust / nominal median ≤ 1.5x. The ticks on which robust SOCO's twist is nominal SOCO's
+  stretched (core.robust_soco: the nominal direction passed) are counted; the others were solved by the
+  robust program.
 - sweep: SWEEP_TASKS tasks of config/sweeps/robustness_1000.yaml in this process (workers=1), then on
   a process pool with one worker per core; throughput in tasks/s, per core. Target: the pool's
   throughput ≥ 1.7x the single process's on 2 cores (≥ 0.85 x cores in general).
@@ -47,8 +49,15 @@ def seen(T) -> ServoMeasurement:
     return ServoMeasurement(CAMERA.project(in_camera), in_camera[:, 2], T)
 
 
+def takes_nominal_direction(robust, nominal) -> bool:
+    """Whether a robust twist is the nominal twist stretched (κ ≥ 1): the tick's nominal direction passed."""
+    r, n = np.asarray(robust, dtype=float), np.asarray(nominal, dtype=float)
+    kappa = float(r @ n) / max(float(n @ n), 1e-300)
+    return kappa >= 1.0 - 1e-12 and np.linalg.norm(r - kappa * n) <= 1e-9 * np.linalg.norm(r)
+
+
 def tick_times():
-    """{name: (robust µs list, nominal µs list, statuses)} over the RUNS."""
+    """{name: (robust µs list, nominal µs list, statuses, ticks on the nominal direction)} over the RUNS."""
     out = {}
     for name, start, goal, bounds in RUNS:
         goal_pose = transform_from_xyz_rpy_deg(*goal)
@@ -58,7 +67,7 @@ def tick_times():
         for c in controllers:
             c.set_goal(ServoGoal(g.features_px, g.depths_m, goal_pose))
         T = transform_from_xyz_rpy_deg(*start)
-        times, statuses = ([], []), []
+        times, statuses, stretched = ([], []), [], 0
         for k in range(TICKS_PER_RUN):
             m = seen(T)
             outs = [None, None]
@@ -67,8 +76,9 @@ def tick_times():
                 outs[i] = controllers[i].compute(m)
                 times[i].append((time.perf_counter() - begin) * 1e6)
             statuses.append(outs[0].status)
+            stretched += takes_nominal_direction(outs[0].twist, outs[1].twist)
             T = integrate_twist(T, outs[0].twist, 0.1)
-        out[name] = (*times, statuses)
+        out[name] = (*times, statuses, stretched)
     return out
 
 
@@ -94,21 +104,23 @@ def sweep_throughput():
 def run():
     """(markdown report, targets met)."""
     ticks = tick_times()
-    robust = np.concatenate([np.array(r) for r, _, _ in ticks.values()])
-    nominal = np.concatenate([np.array(n) for _, n, _ in ticks.values()])
+    robust = np.concatenate([np.array(r) for r, _, _, _ in ticks.values()])
+    nominal = np.concatenate([np.array(n) for _, n, _, _ in ticks.values()])
     ratio = np.median(robust) / np.median(nominal)
     single, pool, workers, cpu_single, cpu_pool, load = sweep_throughput()
     scaling = pool / single
     checks = {'robust / nominal SOCO tick ≤ 1.5x (median)': ratio <= 1.5,
               f'sweep pool ≥ {0.85 * workers:.2f}x one process': scaling >= 0.85 * workers}
     rows = [f'| {name} | {np.median(r):.0f} | {np.median(n):.0f} | {np.median(r) / np.median(n):.2f}x | '
-            f'{sum(s != "ok" for s in st)} |' for name, (r, n, st) in ticks.items()]
+            f'{np.percentile(r, 90):.0f} / {np.percentile(n, 90):.0f} | {k} | {sum(s != "ok" for s in st)} |'
+            for name, (r, n, st, k) in ticks.items()]
     lines = [
         '## Robust SOCO (bench/bench_robust.py)', '',
         f'{TICKS_PER_RUN} ticks per run driven by robust SOCO (focal 10%, principal point 20 px, depth 20%, '
         'noise 1 px); both controllers answer the same measurement every tick, in turn first.', '',
-        '| run | robust median µs | nominal median µs | ratio | robust non-ok ticks |',
-        '|---|---|---|---|---|',
+        '| run | robust median µs | nominal median µs | ratio | p90 robust / nominal µs '
+        '| ticks on the nominal direction | robust non-ok ticks |',
+        '|---|---|---|---|---|---|---|',
         *rows, '',
         f'- all runs: robust {np.median(robust):.0f} µs (p99 {np.percentile(robust, 99):.0f}), nominal '
         f'{np.median(nominal):.0f} µs (p99 {np.percentile(nominal, 99):.0f}): **{ratio:.2f}x** '

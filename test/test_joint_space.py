@@ -15,6 +15,7 @@ from socovs_ros.core.methods import make_controller
 from socovs_ros.core.pose import invert_transform, points_in_frame, transform_from_xyz_rpy_deg
 from socovs_ros.core.robot import Joint, RobotModel, joint_box, joint_margins
 from socovs_ros.core.servo import CONTROL_STATUSES, ControllerConfig, ServoGoal, ServoMeasurement
+from socovs_ros.core.soco import SocoController
 
 ROBOTS = Path(__file__).resolve().parents[1] / 'config' / 'robots'
 CAMERA = PinholeCamera(640, 480, 1395.92, 1397.88, 296.54, 266.04)
@@ -108,7 +109,30 @@ def test_the_joint_box_holds_a_joint_at_its_limit_less_the_margin():
     shoulder = np.array([m.joint_positions[1] for m in samples])
     assert shoulder.min() >= lower + 0.02 - 1e-12
     assert shoulder.min() < lower + 0.021              # it went to the margin and stayed there
-    assert all(out.status in ('ok', 'infeasible', 'joint_limit') for out in outputs)
+    assert all(out.status == 'ok' for out in outputs[:-1])   # reduced rates until no decrease is left
+    assert outputs[-1].status in ('infeasible', 'joint_limit')
+
+
+def test_at_a_joint_limit_soco_commands_the_fastest_feasible_decrease_and_says_so():
+    """Issue #9 in joint space: when λ cannot be met inside the joint box, the tick is 'ok' with the
+    fastest decrease feasible inside it (not 'joint_limit'), the box is held, and that decrease is the
+    fastest: nominal SOCO's own program with a fixed λ is feasible 0.002 above it, not 0.002 below."""
+    lower = A255.lower[1]
+    arm = Arm(A255, np.array([0.0, lower - 0.2, 0.5, 1.2, 1.5708]))   # the goal needs the shoulder 0.2 below
+    controller = joint_controller()
+    samples, outputs, _ = arm.run(controller, [0.0, lower + 0.05, 0.5, 1.2, 1.5708], ticks=300)
+    reduced = [(m, out) for m, out in zip(samples, outputs) if out.status == 'ok' and out.reduced_rate]
+    assert len(reduced) >= 3 and 'reduced rate' in reduced[0][1].reason
+    for m, out in reduced:
+        box = joint_box(A255, m.joint_positions, controller.config.dt, 0.02)
+        assert np.all(out.joint_velocities >= box[0]) and np.all(out.joint_velocities <= box[1])
+        assert 0.95 < out.achieved_rate < 1.0
+        assert controller.error_cone_ratio(m, out.twist) <= out.achieved_rate + 1e-6
+    m, out = reduced[0]
+    for rate, feasible in ((out.achieved_rate + 2e-3, True), (out.achieved_rate - 2e-3, False)):
+        nominal = SocoController(controller.config.replace(error_reduction_rate=rate), CAMERA, A255)
+        nominal.set_goal(arm.goal())
+        assert (nominal.compute(m).status == 'ok') == feasible, rate
 
 
 def test_ibvs_stops_with_joint_limit_before_a_joint_passes_its_range():

@@ -56,7 +56,10 @@ from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.soco import VELOCITY_CAP, VISIBILITY_CAP, SocoController, clarabel_settings
 from socovs_ros.core.uncertainty import Uncertainty, delay_pieces, interaction_bounds
 
-#: weight of α τ_c + τ_s against ρ in the reduced-rate phase
+#: weight of α τ_c + τ_s against ρ in the reduced-rate phase. Smaller weights find a rate closer to the
+#: fastest, but at the noise floor the motion is then fixed by the constraints, not by (3.16): Case 2
+#: with 1 px noise stalled 0.65 px from the goal (2 mm in depth) for 3,000 ticks with 1e-5 and 1e-6,
+#: and converged in 939 with 1e-4 (test_robust_cases.py)
 REDUCED_RATE_EPSILON = 1e-4
 #: an achieved λ + ρ at or above 1 - this is no decrease at all: 'infeasible'
 NO_DECREASE = 1e-6
@@ -296,6 +299,7 @@ class RobustSocoController(SocoController):
     def reset(self) -> None:
         super().reset()
         self._history = []
+        self._rated = None                # joint space: the boxed program with λ + ρ
         self._robust_bound = False        # the last robust solution had a (3.22)/(3.23) row active
         self._nominal_wait = 0            # ticks before the nominal direction is tried again
 
@@ -305,7 +309,8 @@ class RobustSocoController(SocoController):
         self._latency = self._uncertainty.latency_s
         structure = self._structure
         if structure != getattr(self, '_robust_structure', None):
-            self._robust_structure, self._robust, self._robust_bound = structure, None, False
+            self._robust_structure, self._robust, self._rated = structure, None, None
+            self._robust_bound = False
 
     def set_latency(self, latency_s: float) -> None:
         """The latency (s) of the next ticks' commands, instead of config.uncertainty.latency_s."""
@@ -391,6 +396,25 @@ class RobustSocoController(SocoController):
             raise ControlFailure('infeasible', f'no feasible decrease (lambda {self._rate:.6g} >= 1) inside '
                                  'the velocity and visibility limits')
         return (twist * sigma).tolist(), iterations + more
+
+    def _joint_velocity(self, features, depths, pose, q, J, sv, lower, upper):
+        """Joint space: nominal SOCO's tick (core.soco); when λ cannot be met inside the joint box, the
+        camera velocity rows and (3.22) ('infeasible', 'joint_limit'), the fastest feasible decrease
+        inside all of them. The uncertainty bounds are not used in joint space."""
+        self._rate = self.config.error_reduction_rate
+        try:
+            return super()._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
+        except ControlFailure as exc:
+            if exc.status not in ('infeasible', 'joint_limit'):
+                raise
+            failure = exc
+        if self._rated is None:
+            self._rated = self._boxed_problem(len(features), rate_variable=True)
+        qdot, iterations = self._solve_boxed(self._rated, features, depths, pose, J, sv, lower, upper)
+        if self._rated.rate >= 1.0 - NO_DECREASE:
+            raise failure
+        self._rate = self._rated.rate
+        return qdot, iterations
 
     def _stretched_nominal(self, features, depths, L_nominal, tick):
         """(twist, iterations) of nominal SOCO's direction stretched to the robust (3.17), when it meets

@@ -66,6 +66,11 @@ TOLERANCE = 1e-7
 GAP_TOLERANCE = 1e-6
 #: Joint space: a q̇ this close (rad/s) to its box bound counts as held by it (see SocoController)
 BOX_SLACK = 1e-6
+#: Joint space's fastest feasible decrease (`rate_variable`): the weight of α τ_c + τ_s against ρ. A 5-DOF
+#: arm cannot keep the camera on its straight line, so τ_c stays large: with 1e-4 (the camera-space
+#: weight of core.robust_soco) the A255 at its shoulder limit got λ 0.985 where 0.969 was feasible;
+#: with 1e-6, 0.96895 (test_joint_space.py)
+JOINT_RATE_EPSILON = 1e-6
 #: Caps of the σ-scaled box bounds, times 1/w (visibility) and 1/Δt (velocity): twice what (3.17) implies.
 VISIBILITY_CAP = 4.0
 VELOCITY_CAP = 4.0 * math.sqrt(3.0)
@@ -117,6 +122,9 @@ class SocoProblem:
                   finite limit; in joint space every joint: its speed and position box of the tick)
       NN          (3.23) in joint space: hi_k - (T x)_k ≥ 0,  (T x)_k - lo_k ≥ 0  for the twist axes
                   `twist_rows` with a finite camera velocity limit (dense rows, ±T of the tick)
+      NN          with `rate_variable` (joint space's fastest feasible decrease, see
+                  core.robust_soco): a variable ρ, λ + ρ in (3.17), ρ ≥ 0, 1 - λ - ρ ≥ 0, and the
+                  objective ρ + JOINT_RATE_EPSILON (α τ_c + τ_s)
     (R2, R3 get one more row when u ≈ 0 and A_u = I: R of M Δt itself; a row that R[1:, 1:] lacks is
     0.) The pattern of A (the upper triangles, the dense visibility rows, the ±1 of τ and of the
     velocity rows) depends only on the structure. Per tick, the matrices [e_c G Δt], [e_s L Δt],
@@ -126,10 +134,11 @@ class SocoProblem:
     """
 
     def __init__(self, n_points: int, m: int, bounded, image_bounds=None, twist_rows=(), free=None,
-                 x_bounds=None):
+                 x_bounds=None, rate_variable=False):
         """`free`: the selected twist axes (camera space, T implicit); `x_bounds`: [hi_j, -lo_j] of the
-        `bounded` columns, interleaved, when they do not change per tick (camera space)."""
-        self.n, self.m, self.free = n_points, m, free
+        `bounded` columns, interleaved, when they do not change per tick (camera space);
+        `rate_variable`: the fastest feasible decrease (see the class docstring), `rate` after a solve."""
+        self.n, self.m, self.free, self.rate_variable = n_points, m, free, rate_variable
         self.x_bounds = x_bounds
         self.twist_rows = np.array(twist_rows, dtype=np.int64)
         nt = len(twist_rows)
@@ -148,7 +157,8 @@ class SocoProblem:
         vis = c3 + 1 + r3
         vel = vis + (2 * k2 if self.visibility else 0)
         tw = vel + 2 * len(bounded)                     # the joint-space camera velocity rows
-        rows, cols = tw + 2 * nt, m + 2
+        self.rate_rows = tw + 2 * nt                    # 0 ≤ ρ ≤ 1 - λ (rate_variable)
+        rows, cols = self.rate_rows + (2 if rate_variable else 0), m + (3 if rate_variable else 2)
         # The work buffer: blocks in Fortran order (as LAPACK wants them), then the constants 1, -1, 0.
         shapes = [(6 + k2, m + 1), (6, m + 1), (k2, m + 1)] + [(k2, m)] * (2 if self.visibility else 0) \
             + [(nt, m)] * (2 if nt else 0)
@@ -199,6 +209,10 @@ class SocoProblem:
                 yield from ((tw + nt + i, j, at(twist_block + 1, i, j)) for i in range(nt) for j in range(m))
             yield c2, m, minus_one
             yield c3, m + 1, minus_one
+            if rate_variable:                 # λ + ρ in the cone (3.17); -ρ ≤ 0, ρ ≤ 1 - λ
+                yield 0, m + 2, minus_one
+                yield self.rate_rows, m + 2, minus_one
+                yield self.rate_rows + 1, m + 2, one
 
         self.index = {}
         for case in ((False, False), (False, True), (True, False), (True, True)):
@@ -210,9 +224,11 @@ class SocoProblem:
         self.data = np.empty(len(self.indices))
         self.b = np.zeros(rows)
         self.b_vis, self.b_hi, self.b_lo = self.b[vis:vel], self.b[vis:vis + k2], self.b[vis + k2:vel]
-        self.b_vel, self.b_twist = self.b[vel:tw], self.b[tw:rows]
+        self.b_vel, self.b_twist = self.b[vel:tw], self.b[tw:self.rate_rows]
         self.q = np.zeros(cols)
-        self.q[m + 1] = 1.0
+        self.q[m + 1] = JOINT_RATE_EPSILON if rate_variable else 1.0
+        if rate_variable:
+            self.q[m + 2] = 1.0
         self.q_changed = True
         self.cones = [clarabel.SecondOrderConeT(2 + m), clarabel.SecondOrderConeT(1 + r2),
                       clarabel.SecondOrderConeT(1 + r3)]
@@ -244,6 +260,8 @@ class SocoProblem:
             if status in _INFEASIBLE:
                 raise ControlFailure('infeasible', f'SOCO infeasible at λ={lam} (Clarabel: {status})')
             raise ControlFailure('solver_failed', f'Clarabel did not solve the SOCO tick: {status}')
+        if self.rate_variable:
+            self.rate = lam + max(0.0, solution.x[self.m + 2])
         return [x * sigma for x in solution.x[:self.m]], solution.iterations
 
     def load(self, e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha, T=None, x_bounds=None,
@@ -280,6 +298,9 @@ class SocoProblem:
         # every right-hand side over σ: b - A x = -R1 [1/σ; v] for (3.17) (R1[1:, 0] = 0), the bounds
         # over σ and capped
         b[0] = lam
+        if self.rate_variable:
+            b[self.rate_rows + 1] = 1.0 - lam
+            alpha *= JOINT_RATE_EPSILON
         b[1] = -self.B1[0, 0] / sigma
         if self.b_vel.size:
             np.multiply(self.x_bounds if x_bounds is None else x_bounds, 1.0 / sigma, out=self.b_vel)
@@ -432,7 +453,7 @@ class SocoController(VisualServoController):
         return twist, iterations
 
     def _joint_velocity(self, features, depths, pose, q, J, sv, lower, upper):
-        n, dt = self.robot.n, self.config.dt
+        n = self.robot.n
         if self._problem is None:
             self._problem = SocoProblem(len(features), n, (), self.config.image_bounds)
         iterations, relaxed_solved = 0, False
@@ -443,14 +464,9 @@ class SocoController(VisualServoController):
                                                    or inside_box((J @ qdot).tolist(), *self._box)):
                 return qdot, iterations
         if self._boxed is None:
-            self._boxed = SocoProblem(len(features), n, range(n), self.config.image_bounds,
-                                      twist_rows=self._twist_rows)
-        x_bounds = np.empty(2 * n)
-        x_bounds[0::2], x_bounds[1::2] = upper, lower
-        x_bounds[1::2] *= -1.0
+            self._boxed = self._boxed_problem(len(features))
         try:
-            qdot, more = self._solve(self._boxed, features, depths, pose, J, x_bounds,
-                                     VELOCITY_CAP / (dt * float(sv[-1])), self._twist_bounds)
+            qdot, more = self._solve_boxed(self._boxed, features, depths, pose, J, sv, lower, upper)
         except ControlFailure as exc:
             pinned = [self.robot.joint_names[j] for j in range(n) if upper[j] <= 0.0 or lower[j] >= 0.0]
             if exc.status != 'infeasible' or not pinned:
@@ -464,6 +480,19 @@ class SocoController(VisualServoController):
         self._box_bound = held or (self._twist_rows.size > 0
                                    and not inside_box((J @ qdot).tolist(), *self._box))
         return qdot, iterations + more
+
+    def _boxed_problem(self, n_points: int, rate_variable: bool = False) -> SocoProblem:
+        """The joint-space program with the joint box and the camera velocity rows."""
+        return SocoProblem(n_points, self.robot.n, range(self.robot.n), self.config.image_bounds,
+                           twist_rows=self._twist_rows, rate_variable=rate_variable)
+
+    def _solve_boxed(self, problem, features, depths, pose, J, sv, lower, upper):
+        """(q̇, iterations) of a program of `_boxed_problem` inside this tick's joint box [lower, upper]."""
+        x_bounds = np.empty(2 * self.robot.n)
+        x_bounds[0::2], x_bounds[1::2] = upper, lower
+        x_bounds[1::2] *= -1.0
+        return self._solve(problem, features, depths, pose, J, x_bounds,
+                           VELOCITY_CAP / (self.config.dt * float(sv[-1])), self._twist_bounds)
 
     def _tick_data(self, features, depths, pose):
         """(e_c, e_s, G_c, L, s, σ, degenerate) of a measurement; None at the goal (σ ≈ 0)."""

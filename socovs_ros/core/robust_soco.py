@@ -410,7 +410,12 @@ class RobustSocoController(SocoController):
             failure = exc
         if self._rated is None:
             self._rated = self._boxed_problem(len(features), rate_variable=True)
-        qdot, iterations = self._solve_boxed(self._rated, features, depths, pose, J, sv, lower, upper)
+        try:
+            qdot, iterations = self._solve_boxed(self._rated, features, depths, pose, J, sv, lower, upper)
+        except ControlFailure as exc:
+            if exc.status == 'infeasible':   # not even no decrease: the first failure says why
+                raise failure from None
+            raise
         if self._rated.rate >= 1.0 - NO_DECREASE:
             raise failure
         self._rate = self._rated.rate

@@ -57,9 +57,9 @@ from socovs_ros.core.soco import VELOCITY_CAP, VISIBILITY_CAP, SocoController, c
 from socovs_ros.core.uncertainty import Uncertainty, delay_pieces, interaction_bounds
 
 #: weight of α τ_c + τ_s against ρ in the reduced-rate phase. Smaller weights find a rate closer to the
-#: fastest, but at the noise floor the motion is then fixed by the constraints, not by (3.16): Case 2
-#: with 1 px noise stalled 0.65 px from the goal (2 mm in depth) for 3,000 ticks with 1e-5 and 1e-6,
-#: and converged in 939 with 1e-4 (test_robust_cases.py)
+#: fastest, but at the noise floor the motion is then fixed by the constraints, not by (3.16), and it
+#: jitters more: Case 2 with 1 px noise (twist RMS along z 1.2 mm/s against 0.7 with 1e-4) did not meet
+#: its 0.5 px / 1 mm thresholds in 3,000 ticks with 1e-5 and 1e-6; with 1e-4 in 939 (test_robust_cases.py)
 REDUCED_RATE_EPSILON = 1e-4
 #: an achieved λ + ρ at or above 1 - this is no decrease at all: 'infeasible'
 NO_DECREASE = 1e-6

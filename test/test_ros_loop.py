@@ -42,8 +42,10 @@ def test_ibvs_retreats_on_the_180_degree_rotation(loop):
     """Chaumette's conundrum, as in the paper (Fig. 9): IBVS backs away until the dots are lost."""
     run = loop('case3_rot180', 'ibvs')
     status, reason = run.servo(timeout=20.0)
-    assert status != 'converged', reason
-    assert run.metrics()['max_retreat_m'] > 1.0
+    outcome = f'{status}: {reason}; retreat {run.metrics()["max_retreat_m"]:.2f} m'
+    print(f'IBVS on case 3 through ROS: {outcome}')
+    assert status != 'converged', outcome
+    assert run.metrics()['max_retreat_m'] > 1.0, outcome   # once (of about 40 runs) 0.0: the reason says why
 
 
 def test_live_parameters_change_the_convergence_rate_and_bad_ones_are_rejected(loop):

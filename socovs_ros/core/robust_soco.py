@@ -194,8 +194,8 @@ class RobustSocoProblem:
         if self.visibility:
             vis = self.vis
             LD = L @ D
-            hi = (self.s_hi - noise_px - s - LD) * inv
-            lo = (s - noise_px - self.s_lo + LD) * inv
+            slack_hi, slack_lo = self.visibility_slack(s, noise_px)
+            hi, lo = (slack_hi - LD) * inv, (slack_lo + LD) * inv
             self.relaxed = int(np.count_nonzero(hi < 0.0) + np.count_nonzero(lo < 0.0))
             cap = VISIBILITY_CAP / w + (np.abs(L) + R) @ abs_D
             A[vis:vis + k2, X], A[vis:vis + k2, self.Y] = LH, R
@@ -239,11 +239,16 @@ class RobustSocoProblem:
         self.bound_active = bool(np.min(solution.s[self.vis:self.rho], initial=np.inf) < ACTIVE_SLACK)
         return self.T @ x[self.X], solution.iterations, max(0.0, float(x[self.RHO]))
 
+    def visibility_slack(self, s, noise_px):
+        """(s_hi - ν - s, s - ν - s_lo): the room each measured coordinate has, ν px of noise off, in the
+        robust (3.22)."""
+        return self.s_hi - noise_px - s, s - noise_px - self.s_lo
+
     def admits(self, twist, delta, L, R, s, noise_px) -> bool:
         """Whether a twist and the displacement δ = D + d it ends at meet the robust (3.22) and (3.23)
         exactly as the program states them, unscaled (no coordinate may be outside in the worst case)."""
         if self.visibility:
-            slack_hi, slack_lo = self.s_hi - noise_px - s, s - noise_px - self.s_lo
+            slack_hi, slack_lo = self.visibility_slack(s, noise_px)
             if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
                 return False
             moved, worst = L @ delta, R @ np.abs(delta)
@@ -424,7 +429,7 @@ class RobustSocoController(SocoController):
     def _stretched_nominal(self, features, depths, L_nominal, tick):
         """(twist, iterations) of nominal SOCO's direction stretched to the robust (3.17), when it meets
         every robust row (module docstring); (None, iterations spent) when it does not."""
-        e_c, e_s, G, L, R, s, D, sigma, degenerate, dt, lam, w = tick[:12]
+        e_c, e_s, G, L, R, s, D, sigma, degenerate, dt, lam, w, _, noise_px = tick
         try:
             twist, iterations = super()._solve_tick(features, depths, e_c, e_s, G, L_nominal, s, sigma,
                                                     degenerate)
@@ -434,6 +439,6 @@ class RobustSocoController(SocoController):
         d = twist * dt
         kappa = stretch_to_robust_cone(np.concatenate((e_c, w * e_s)), np.concatenate((G @ d, w * (L @ d))),
                                        w * float(np.linalg.norm(R @ np.abs(d))), lam * sigma)
-        if kappa is None or not self._robust.admits(kappa * twist, D + kappa * d, L, R, s, tick[13]):
+        if kappa is None or not self._robust.admits(kappa * twist, D + kappa * d, L, R, s, noise_px):
             return None, iterations
         return (kappa * twist).tolist(), iterations

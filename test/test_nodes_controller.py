@@ -189,7 +189,7 @@ def test_valid_parameters_take_effect_at_the_next_tick(harness):
     h.feed(START, 0.2)
     h.set(method='ibvs')
     h.feed(START, 0.2)
-    assert type(h.node.controller).__name__ == 'IbvsController' and h.values()['method'] == 'ibvs'
+    assert type(h.node.session.controller).__name__ == 'IbvsController' and h.values()['method'] == 'ibvs'
 
 
 def test_parameters_the_node_does_not_own_are_accepted(harness):
@@ -237,7 +237,7 @@ def test_stale_features_stop_the_robot_within_the_feature_timeout(harness, tick_
             break
     assert h.state() == 'lost' and 'old' in h.values()['reason']
     h.spin(0.1)
-    newest_features = h.node.measurement.stamp
+    newest_features = h.node.session.measurement.stamp
     stamps = np.array([c.stamp_to_seconds(m.header.stamp) for m in h.twists])
     moving = np.any(h.twist_array() != 0.0, axis=1)
     assert np.any(stamps > newest_features + 0.2)
@@ -285,7 +285,7 @@ def test_camera_info_with_zero_focal_length_is_rejected(harness):
         h.info_pub.publish(bad)
         h.publish_view(START)
         h.spin(0.02)
-    assert h.node.camera is None and h.node.guard.counts['camera_info'] > 0
+    assert h.node.session.camera is None and h.node.guard.counts['camera_info'] > 0
     assert h.state() == 'waiting' and 'camera_info' in h.values()['reason']
     assert not np.any(h.twist_array())
 
@@ -440,7 +440,7 @@ def test_points_flipping_order_between_messages_stop_the_arm(harness):
     h = harness()
     h.feed(START, 0.2)
     flipped = CAMERA.project(points_in_frame(START, POINTS))[[1, 0, 2, 3]]
-    h.node.target_points = POINTS[[1, 0, 2, 3]]         # what a tracker confusing two dots would report
+    h.node.session.target_points = POINTS[[1, 0, 2, 3]]  # what a tracker confusing two dots would report
     h.feed(START, 0.1, features=flipped)
     assert h.state() == 'lost' and 'feature order changed' in h.values()['reason']
 
@@ -448,10 +448,10 @@ def test_points_flipping_order_between_messages_stop_the_arm(harness):
 def test_an_older_pair_never_replaces_the_newest(harness):
     h = harness(tick_on_features=True)
     h.feed(START, 0.2)
-    newest = h.node.measurement.stamp
+    newest = h.node.session.measurement.stamp
     h.publish_view(START, age=0.15)
     h.spin(0.05)
-    assert h.node.measurement.stamp == newest
+    assert h.node.session.measurement.stamp == newest
     assert 'not newer than the last used pair' in h.values()['reason'] and h.state() == 'lost'
     assert h.node.guard.counts['measurement'] == 1
 
@@ -495,7 +495,8 @@ def test_desired_pose_alone_recomputes_the_features(harness):
     assert all(r.successful for r in h.set(desired_features=goal_uv))
     assert all(r.successful for r in h.set(desired_pose=[0.05, 0.0, -1.5, 0.0, 0.0, 0.0]))
     new_pose = transform_from_xyz_rpy_deg([0.05, 0.0, -1.5], [0.0, 0.0, 0.0])
-    np.testing.assert_allclose(h.node.goal.features_px, CAMERA.project(points_in_frame(new_pose, POINTS)))
+    np.testing.assert_allclose(h.node.session.goal.features_px,
+                               CAMERA.project(points_in_frame(new_pose, POINTS)))
     assert list(h.node.get_parameter('desired_features').value) == []
 
 
@@ -526,7 +527,7 @@ def test_camera_info_with_the_principal_point_outside_is_rejected(harness):
         h.info_pub.publish(bad)
         h.publish_view(START)
         h.spin(0.02)
-    assert h.node.camera is None and 'principal point cx' in h.node.guard.last_reason['camera_info']
+    assert h.node.session.camera is None and 'principal point cx' in h.node.guard.last_reason['camera_info']
 
 
 def test_diagnostics_on_every_transition_including_disabled_to_waiting(harness):

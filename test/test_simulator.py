@@ -87,9 +87,11 @@ def test_same_seed_same_run_other_seed_other_run():
     assert not np.allclose(a.trajectory.camera_poses[-1], c.trajectory.camera_poses[-1])
 
 
-def test_camera_driven_through_the_target_is_behind_camera(case1):
+def test_a_lying_pose_estimate_never_moves_the_camera(case1):
+    # the simulator runs the robot's loop: its plausibility gates catch what would drive PBVS through
+    # the target (before the session, this run ended behind_camera)
     def lying(points_px, target_points, camera, previous):
-        """After the goal, the camera is reported 20 m farther back than it is: PBVS lunges forward."""
+        """After the goal, the camera is reported 20 m farther back than it is: PBVS would lunge."""
         estimate = estimate_pose(points_px, target_points, camera, previous)
         if previous is not None:
             estimate.T_camera_target = estimate.T_camera_target.copy()
@@ -97,7 +99,8 @@ def test_camera_driven_through_the_target_is_behind_camera(case1):
         return estimate
 
     result = run_scenario(case1, 'pbvs', pose_estimator=lying)
-    assert result.status == 'behind_camera'
+    assert result.status == 'lost' and 'target_pose disagrees with the features' in result.reason
+    assert np.allclose(result.trajectory.camera_poses, case1.initial_pose)   # not a millimetre moved
 
 
 def test_points_leaving_the_true_image_is_features_lost():

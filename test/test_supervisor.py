@@ -72,7 +72,7 @@ def test_disabled_reason_says_whether_servoing_could_start():
     (dict(data_age_s=0.31), ServoState.LOST, '0.310 s old'),
     (dict(tracker_lost='1 of 4 dots lost'), ServoState.LOST, 'tracker: 1 of 4 dots lost'),
     (dict(rejected='feature 1 outside the image'), ServoState.LOST, 'rejected: feature 1'),
-    (dict(goal_problem='desired_features: goal feature 1 outside'), ServoState.FAULT, 'desired_features'),
+    (dict(fault='desired_features: goal feature 1 outside'), ServoState.FAULT, 'desired_features'),
 ])
 def test_every_stop_rule_commands_zero_with_its_reason(changes, state, words):
     for previous in (ServoState.SERVOING, ServoState.CONVERGED, ServoState.WAITING):
@@ -82,7 +82,7 @@ def test_every_stop_rule_commands_zero_with_its_reason(changes, state, words):
 
 
 def test_goal_fault_wins_over_missing_data_and_waiting_over_lost():
-    d = supervisor().step(inputs(goal_problem='goal behind', waiting='no camera_info yet', data_age_s=9.0),
+    d = supervisor().step(inputs(fault='goal behind', waiting='no camera_info yet', data_age_s=9.0),
                           must_not_run)
     assert d.state == ServoState.FAULT
     d = supervisor().step(inputs(waiting='no goal', data_age_s=9.0), must_not_run)

@@ -11,6 +11,13 @@ Finite is not enough. A measurement (the features and the target pose of one ima
   - its stamp is strictly newer than the last accepted one (the loop never steps back in time).
 A goal is used only when its points lie in front of the camera inside the working range and its
 features inside the image bounds (the visibility bounds of (3.22) when set, else the image).
+Joint positions (`JointStateGate`, the same rules on the arm's side) are used only when
+  - every position lies inside the model's range, widened by `joint_position_tolerance`;
+  - they agree with the last accepted ones and the commanded motion:
+    |Δq| <= (max |q̇_cmd| of the recent commands + `joint_rate_tolerance`) Δt, while the last is recent;
+  - their stamp is strictly newer than the last accepted one;
+  - they come from one source: one publisher on the topic, and its publication sequence increasing
+    (a regression refuses them until SEQUENCE_SETTLE messages in a row have increased again).
 Every check returns '' or a one-line reason naming the rule (and the parameter behind it).
 """
 import math
@@ -120,6 +127,86 @@ def goal_problem(features: np.ndarray, depths: np.ndarray, camera: PinholeCamera
     if closest < limits.min_separation_px:
         return f'{source}: goal features {i + 1} and {j + 1} are {closest:.3g} px apart: not distinct'
     return ''
+
+
+#: After a regression of the joint_states publication sequence (a second source, or a restart), this many
+#: increasing messages in a row are needed before joint_states are used again.
+SEQUENCE_SETTLE = 5
+
+
+@dataclass(frozen=True)
+class JointStateLimits:
+    """The thresholds of the joint-state gate (node parameters of the same names)."""
+
+    position_tolerance: float = 0.01          # rad (m): beyond the model's range
+    rate_tolerance: float = 0.2               # rad/s (m/s): beyond the commanded speed
+    max_joint_speed: Tuple[float, ...] = ()   # rad/s per joint: a model may not allow more; (): no bound
+
+    def validate(self) -> 'JointStateLimits':
+        for name in ('position_tolerance', 'rate_tolerance'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f'joint_{name}: must be a finite number >= 0, got {value!r}')
+        if not all(math.isfinite(v) and v > 0.0 for v in self.max_joint_speed):
+            raise ConfigError(f'max_joint_speed: expected positive finite speeds (rad/s) or [], got '
+                              f'{list(self.max_joint_speed)}')
+        return self
+
+
+class JointStateGate:
+    """The gates of a stream of joint positions of one model (see the module docstring)."""
+
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, names: Sequence[str], limits: JointStateLimits):
+        self.lower, self.upper, self.names = np.asarray(lower), np.asarray(upper), tuple(names)
+        self.limits = limits.validate()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last accepted positions (a clock jump, a new model)."""
+        self.last_stamp, self.last_q, self.last_sequence, self.settling = -math.inf, None, None, 0
+
+    def check(self, stamp: float, q: np.ndarray, max_speed: np.ndarray, window_s: float,
+              publishers: int = 1, sequence: Optional[int] = None) -> str:
+        """'' and the positions are remembered, or why they are implausible. `max_speed`: the largest
+        |q̇| commanded over the time since the last accepted positions; the rate rule applies when those
+        are at most `window_s` old."""
+        problem = self._source_problem(publishers, sequence)
+        if problem:
+            return problem
+        if not stamp > self.last_stamp:
+            return f'stamp {stamp:.9f} is not newer than the last used ({self.last_stamp:.9f}): out of order'
+        tol = self.limits.position_tolerance
+        outside = np.flatnonzero((q < self.lower - tol) | (q > self.upper + tol))
+        if outside.size:
+            j = int(outside[0])
+            return (f'joint {self.names[j]} at {q[j]:.6g} is outside its range [{self.lower[j]:.6g}, '
+                    f'{self.upper[j]:.6g}] (joint_position_tolerance {tol:g})')
+        dt = stamp - self.last_stamp
+        if self.last_q is not None and dt <= window_s:
+            allowed = (np.abs(max_speed) + self.limits.rate_tolerance) * dt
+            excess = np.abs(q - self.last_q) - allowed
+            j = int(np.argmax(excess))
+            if excess[j] > 0.0:
+                return (f'joint {self.names[j]} moved {abs(q[j] - self.last_q[j]):.4g} in {dt:.4g} s, more '
+                        f'than the commanded {abs(max_speed[j]):.4g}/s + joint_rate_tolerance '
+                        f'{self.limits.rate_tolerance:g}/s allow: a jump, or a second source')
+        self.last_stamp, self.last_q = stamp, q
+        return ''
+
+    def _source_problem(self, publishers: int, sequence: Optional[int]) -> str:
+        """One publisher, its publication sequence increasing (see SEQUENCE_SETTLE)."""
+        if publishers > 1:
+            return f'{publishers} publishers on joint_states: one source only'
+        if sequence is None:
+            return ''
+        last, self.last_sequence = self.last_sequence, sequence
+        if last is not None and sequence <= last:
+            self.settling = SEQUENCE_SETTLE
+            return f'publication sequence {sequence} after {last}: a second source, or a restart'
+        if self.settling:
+            self.settling -= 1
+            return f'publication sequence settling after a regression ({SEQUENCE_SETTLE} increasing needed)'
+        return ''
 
 
 class MeasurementGate:

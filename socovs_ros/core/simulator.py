@@ -7,6 +7,15 @@ desired pose, and P*, Z* are estimated from s* the same way). The commanded twis
 by exact rigid-body integration. Core code never imports cv2: the caller passes the pose estimator
 (socovs_ros.vision.pose_estimation.estimate_pose).
 
+The loop is the robot's: a core.session.ServoSession (the one visual_servo_controller wires to ROS) gets
+every measurement and the joint positions stamped with the simulated clock and decides each tick, with
+its plausibility gates, fallback, convergence hysteresis and latency policy (core.settings.
+scenario_settings). A run ends converged when the TRUE state is within the scenario's thresholds, or
+when the session has held the arm converged on its measurements for CONVERGED_HOLD_TICKS ticks (its
+true errors are in the metrics: with a miscalibrated belief they may lie slightly above the thresholds
+that the measured ones met), and stops when the session has been neither servoing nor converged for
+MAX_FAILED_TICKS ticks in a row (status joint_limit, lost or solver_failed, with the session's reason).
+
 With a robot (scenario.robot) the camera is the arm's tool: the joints are integrated exactly
 (q + q̇Δt, the joint velocity held over the tick) and the camera pose is the forward kinematics. In
 joint space the controller's q̇ is executed; in camera space its twist is executed by damped least
@@ -23,22 +32,28 @@ from typing import Callable, List, Optional
 import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
-from socovs_ros.core.methods import make_controller
 from socovs_ros.core.metrics import pose_errors, trajectory_metrics
 from socovs_ros.core.pose import integrate_twist, invert_transform, points_in_frame
 from socovs_ros.core.robot import damped_least_squares, joint_margins, scale_into_box
 from socovs_ros.core.scenario import Scenario
-from socovs_ros.core.servo import METHODS, ServoGoal, ServoMeasurement
+from socovs_ros.core.servo import METHODS, ServoMeasurement
+from socovs_ros.core.session import ServoSession
+from socovs_ros.core.settings import scenario_settings
+from socovs_ros.core.supervisor import ServoState
 from socovs_ros.core.trajectory import Trajectory
 from socovs_ros.core.uncertainty import delay_pieces
 from socovs_ros.core.errors import ConfigError
 
 STATUSES = ('converged', 'max_steps', 'features_lost', 'behind_camera', 'diverged', 'pose_failed',
-            'solver_failed', 'joint_limit')
+            'solver_failed', 'joint_limit', 'lost')
 #: the camera has diverged when its distance to the target centroid exceeds this many times its start value
 DIVERGENCE_FACTOR = 20.0
-#: a non-ok controller tick holds the camera (zero twist, as the ROS node does); this many in a row stop it
+#: a tick that is not servoing holds the camera (zero command, as the ROS node does); this many in a row stop
+#: the run
 MAX_FAILED_TICKS = 5
+#: the loop has converged when its session holds the arm converged this many ticks in a row (a noisy
+#: measurement inside the thresholds alone is not enough: the next one leaves them and servoing resumes)
+CONVERGED_HOLD_TICKS = 20
 #: an executed twist violates the error cone (3.17) when its ratio exceeds λ by more than this (the
 #: solver's own tolerance on SOCO's planned twist is about 1e-7)
 CONE_SLACK = 1e-5
@@ -88,131 +103,180 @@ def run_scenario(scenario: Scenario, method: Optional[str] = None, *, pose_estim
     config = scenario.controller if method is None else scenario.controller.replace(method=method)
     if config.method not in METHODS:
         raise ConfigError(f'method: expected one of {", ".join(METHODS)}, got {config.method!r}')
-    true_camera, belief = scenario.camera, scenario.controller_camera
-    points = scenario.target_points
-    rng = np.random.default_rng(scenario.seed)
-
-    def project(T_target_camera):
-        """True pixels (with the true camera's distortion) and depths of the target points."""
-        in_camera = points_in_frame(T_target_camera, points)
-        if np.any(in_camera[:, 2] <= 0.0):
-            return None, in_camera[:, 2]
-        return true_camera.project(in_camera), in_camera[:, 2]
-
-    def observe(uv_true, noise_px):
-        """What the controller gets: noisy image points, undistorted with the believed camera."""
-        noisy = uv_true + rng.uniform(-noise_px, noise_px, uv_true.shape) if noise_px > 0 else uv_true
-        return undistort_pixels(belief, noisy)
-
-    desired_uv, _ = project(scenario.desired_pose)
-    goal_uv = observe(desired_uv, 0.0)
-    goal_estimate = pose_estimator(goal_uv, points, belief, None)
-    if _pose_failure(goal_estimate):
-        raise ConfigError(f'desired_pose: the pose of the target cannot be estimated from the desired image '
-                          f'({_pose_failure(goal_estimate)})')
-    robot = scenario.robot
-    controller = make_controller(config, belief, robot.model if config.space == 'joint' else None)
-    controller.set_goal(ServoGoal(goal_uv, goal_estimate.depths_m,
-                                  invert_transform(goal_estimate.T_camera_target)))
-
-    width, height = true_camera.width, true_camera.height
-    start_distance = np.linalg.norm(scenario.initial_pose[:3, 3] - points.mean(axis=0))
-    poses, features, twists, solve_times, statuses, issued = [], [], [], [], [], []
-    joints, joint_speeds, mismatches, cone_ratios = [], [], [], []
-    q = None if robot is None else robot.initial_joints.copy()
-    T = scenario.initial_pose.copy()
-    previous = goal_estimate.T_camera_target
-    status, reason, failed_in_a_row = 'max_steps', f'not converged after {scenario.max_steps} ticks', 0
+    run = _Run(scenario, config, pose_estimator)
     for step in range(scenario.max_steps + 1):
-        uv, depths = project(T)
-        if uv is None:
-            status, reason = 'behind_camera', f'a target point went behind the camera at tick {step}'
-            break
-        poses.append(T)
-        features.append(uv)
-        twists.append(np.zeros(6))
-        if robot is not None:
-            joints.append(q)
-            joint_speeds.append(np.zeros(robot.model.n))
-            if np.any(joint_margins(robot.model, q) < 0.0):
-                j = int(np.argmin(joint_margins(robot.model, q)))
-                status, reason = 'joint_limit', \
-                    f'joint {robot.model.joint_names[j]} passed its range at tick {step}'
-                break
-        if np.any((uv[:, 0] < 0) | (uv[:, 0] > width) | (uv[:, 1] < 0) | (uv[:, 1] > height)):
-            status, reason = 'features_lost', f'a point left the {width}x{height} image at tick {step}'
-            break
-        if np.linalg.norm(T[:3, 3] - points.mean(axis=0)) > DIVERGENCE_FACTOR * start_distance:
-            status, reason = 'diverged', f'the camera is over {DIVERGENCE_FACTOR:g}x its start distance away'
-            break
-        if converged(uv, desired_uv, T, scenario.desired_pose, scenario.convergence):
-            status, reason = 'converged', f'all errors within the thresholds at tick {step}'
+        if run.stopped(step):
             break
         if step == scenario.max_steps:
             break
-        measured = observe(uv, scenario.noise_px)
-        estimate = pose_estimator(measured, points, belief, previous)
-        failure = _pose_failure(estimate)
-        if failure:
-            status, reason = 'pose_failed', f'pose estimation failed at tick {step}: {failure}'
+        if run.control(step):
             break
-        previous = estimate.T_camera_target
-        measurement = ServoMeasurement(measured, estimate.depths_m,
-                                       invert_transform(estimate.T_camera_target), q)
-        output = controller.compute(measurement)
-        statuses.append(output.status)
-        solve_times.append(output.solve_time_us)
-        failed_in_a_row = 0 if output.status == 'ok' else failed_in_a_row + 1
-        if failed_in_a_row >= MAX_FAILED_TICKS:
-            status = 'joint_limit' if output.status == 'joint_limit' else 'solver_failed'
-            reason = f'controller: {output.status} ({output.reason}) at tick {step}'
-            break
-        if robot is None:
-            twists[-1] = np.asarray(output.twist, dtype=float)
-            issued.append(twists[-1])   # the commands acting in [t_k, t_k+1) after scenario.latency_s
-            for j, seconds in delay_pieces(step, scenario.latency_s, scenario.dt, 0.0, scenario.dt):
-                T = integrate_twist(T, issued[j] if j >= 0 else np.zeros(6), seconds)
-        else:
-            q, T = _move_arm(robot, q, output, scenario.dt, joint_speeds, twists, mismatches)
-            ratio = controller.error_cone_ratio(measurement, twists[-1]) \
-                if output.status == 'ok' and hasattr(controller, 'error_cone_ratio') else None
-            if ratio is not None:
-                cone_ratios.append(ratio - config.error_reduction_rate)
+        run.execute(step)
         if progress is not None:
             progress(step + 1, scenario.max_steps)
-
-    trajectory = Trajectory(times=np.arange(len(poses)) * scenario.dt, camera_poses=np.array(poses),
-                            features_px=np.array(features), twists=np.array(twists),
-                            desired_features_px=desired_uv, desired_pose=scenario.desired_pose,
-                            target_points=points, image_size=(width, height),
-                            image_bounds=scenario.image_bounds)
-    alpha = getattr(controller, 'alpha', None) if config.method == 'soco' else None
-    solve_times = np.array(solve_times, dtype=float)
-    result = SimulationResult(status, reason, len(statuses), None if alpha is None else float(alpha),
-                              trajectory, solve_times, statuses)
-    result.metrics = {'name': scenario.name, 'method': config.method, 'status': status, 'reason': reason,
-                      'steps': result.steps, 'alpha': result.alpha, **trajectory_metrics(trajectory),
-                      'solve_time_us_median': _percentile(solve_times, 50),
-                      'solve_time_us_p99': _percentile(solve_times, 99)}
-    if robot is not None:
-        result.joint_positions, result.joint_velocities = np.array(joints), np.array(joint_speeds)
-        result.metrics.update(space=config.space, **joint_metrics(robot.model, result.joint_positions,
-                                                                  result.joint_velocities, mismatches,
-                                                                  cone_ratios))
-    return result
+    return run.result()
 
 
-def _move_arm(robot, q, output, dt, joint_speeds, twists, mismatches):
+class _Run:
+    """One simulated run: the true world (camera pose, joints) and the servo session that drives it."""
+
+    def __init__(self, scenario: Scenario, config, pose_estimator: PoseEstimator):
+        self.scenario, self.config, self.estimate_pose = scenario, config, pose_estimator
+        self.rng = np.random.default_rng(scenario.seed)
+        points = scenario.target_points
+        self.desired_uv, _ = self.project(scenario.desired_pose)
+        goal_uv = self.observe(self.desired_uv, 0.0)
+        goal = pose_estimator(goal_uv, points, scenario.controller_camera, None)
+        if _pose_failure(goal):
+            raise ConfigError(f'desired_pose: the pose of the target cannot be estimated from the desired '
+                              f'image ({_pose_failure(goal)})')
+        self.previous = goal.T_camera_target
+        robot = scenario.robot
+        settings = scenario_settings(scenario, config, invert_transform(goal.T_camera_target), goal_uv)
+        self.session = ServoSession(settings, points, space=config.space, enabled=True)
+        self.session.set_camera(scenario.controller_camera)
+        if config.space == 'joint':
+            self.session.set_robot(robot.model)
+        self.q = None if robot is None else robot.initial_joints.copy()
+        self.T = scenario.initial_pose.copy()
+        self.start_distance = np.linalg.norm(self.T[:3, 3] - points.mean(axis=0))
+        self.poses, self.features, self.twists, self.solve_times, self.statuses = [], [], [], [], []
+        self.issued, self.joints, self.joint_speeds, self.mismatches, self.cone_ratios = [], [], [], [], []
+        self.status, self.reason = 'max_steps', f'not converged after {scenario.max_steps} ticks'
+        self.stopped_in_a_row = self.held_in_a_row = 0
+
+    def project(self, T_target_camera):
+        """True pixels (with the true camera's distortion) and depths of the target points."""
+        in_camera = points_in_frame(T_target_camera, self.scenario.target_points)
+        if np.any(in_camera[:, 2] <= 0.0):
+            return None, in_camera[:, 2]
+        return self.scenario.camera.project(in_camera), in_camera[:, 2]
+
+    def observe(self, uv_true, noise_px):
+        """What the controller gets: noisy image points, undistorted with the believed camera."""
+        noisy = uv_true + self.rng.uniform(-noise_px, noise_px, uv_true.shape) if noise_px > 0 else uv_true
+        return undistort_pixels(self.scenario.controller_camera, noisy)
+
+    def _stop(self, status: str, reason: str) -> bool:
+        self.status, self.reason = status, reason
+        return True
+
+    def stopped(self, step: int) -> bool:
+        """Record the true state of this sample; True (with the status) when the run ends at it."""
+        uv, _ = self.project(self.T)
+        if uv is None:
+            return self._stop('behind_camera', f'a target point went behind the camera at tick {step}')
+        s, robot = self.scenario, self.scenario.robot
+        self.poses.append(self.T)
+        self.features.append(uv)
+        self.twists.append(np.zeros(6))
+        self.uv = uv
+        if robot is not None:
+            self.joints.append(self.q)
+            self.joint_speeds.append(np.zeros(robot.model.n))
+            margins = joint_margins(robot.model, self.q)
+            if np.any(margins < 0.0):
+                return self._stop('joint_limit', f'joint {robot.model.joint_names[int(np.argmin(margins))]} '
+                                                 f'passed its range at tick {step}')
+        width, height = s.camera.width, s.camera.height
+        if np.any((uv[:, 0] < 0) | (uv[:, 0] > width) | (uv[:, 1] < 0) | (uv[:, 1] > height)):
+            return self._stop('features_lost', f'a point left the {width}x{height} image at tick {step}')
+        distance = np.linalg.norm(self.T[:3, 3] - s.target_points.mean(axis=0))
+        if distance > DIVERGENCE_FACTOR * self.start_distance:
+            return self._stop('diverged', f'the camera is over {DIVERGENCE_FACTOR:g}x its start distance '
+                                          'away')
+        if converged(uv, self.desired_uv, self.T, s.desired_pose, s.convergence):
+            return self._stop('converged', f'all errors within the thresholds at tick {step}')
+        return False
+
+    def control(self, step: int) -> bool:
+        """The session's tick on this sample's measurement; True (with the status) when the run ends."""
+        s, t = self.scenario, step * self.scenario.dt
+        measured = self.observe(self.uv, s.noise_px)
+        estimate = self.estimate_pose(measured, s.target_points, s.controller_camera, self.previous)
+        failure = _pose_failure(estimate)
+        if failure:
+            return self._stop('pose_failed', f'pose estimation failed at tick {step}: {failure}')
+        self.previous = estimate.T_camera_target
+        self.session.measure(t, measured, estimate.T_camera_target, t)
+        if self.q is not None:
+            self.session.joint_positions(t, self.q, t)
+        self.measurement = ServoMeasurement(measured, estimate.depths_m,
+                                            invert_transform(estimate.T_camera_target), self.q)
+        self.decision = decision = self.session.tick(t)
+        if decision.control_status:
+            self.statuses.append(decision.control_status)
+            self.solve_times.append(self.session.last.solve_time_us)
+        self.held_in_a_row = self.held_in_a_row + 1 if decision.state == ServoState.CONVERGED else 0
+        if self.held_in_a_row >= CONVERGED_HOLD_TICKS:
+            return self._stop('converged', f'the loop held the arm converged on its measurements for '
+                                           f'{CONVERGED_HOLD_TICKS} ticks at tick {step}')
+        holding = decision.state in (ServoState.SERVOING, ServoState.CONVERGED)
+        self.stopped_in_a_row = 0 if holding else self.stopped_in_a_row + 1
+        if self.stopped_in_a_row >= MAX_FAILED_TICKS:
+            status = decision.control_status or decision.state.value
+            return self._stop('joint_limit' if status == 'joint_limit' else
+                              'lost' if decision.state == ServoState.LOST else 'solver_failed',
+                              f'{decision.state.value}: {decision.reason} at tick {step}')
+        return False
+
+    def execute(self, step: int) -> None:
+        """Move the true world by this tick's command (held over Δt, after the scenario's latency)."""
+        s, command = self.scenario, self.decision.command.values
+        if s.robot is None:
+            self.twists[-1] = np.asarray(command, dtype=float)
+            self.issued.append(self.twists[-1])   # the commands acting in [t_k, t_k+1) after s.latency_s
+            for j, seconds in delay_pieces(step, s.latency_s, s.dt, 0.0, s.dt):
+                self.T = integrate_twist(self.T, self.issued[j] if j >= 0 else np.zeros(6), seconds)
+            return
+        servoing = self.decision.state == ServoState.SERVOING
+        planned = self.session.last.camera_twist if servoing else np.zeros(6)
+        qdot = command if self.config.space == 'joint' else None
+        self.q, self.T = _move_arm(s.robot, self.q, planned, qdot, s.dt, self.joint_speeds, self.twists,
+                                   self.mismatches)
+        controller = self.session.controller
+        if servoing and self.decision.control_status == 'ok' and hasattr(controller, 'error_cone_ratio'):
+            ratio = controller.error_cone_ratio(self.measurement, self.twists[-1])
+            if ratio is not None:
+                self.cone_ratios.append(ratio - self.config.error_reduction_rate)
+
+    def result(self) -> SimulationResult:
+        s = self.scenario
+        trajectory = Trajectory(times=np.arange(len(self.poses)) * s.dt, camera_poses=np.array(self.poses),
+                                features_px=np.array(self.features), twists=np.array(self.twists),
+                                desired_features_px=self.desired_uv, desired_pose=s.desired_pose,
+                                target_points=s.target_points, image_size=(s.camera.width, s.camera.height),
+                                image_bounds=s.image_bounds)
+        alpha = self.session.controller.alpha if self.config.method == 'soco' else None
+        solve_times = np.array(self.solve_times, dtype=float)
+        result = SimulationResult(self.status, self.reason, len(self.statuses),
+                                  None if alpha is None else float(alpha), trajectory, solve_times,
+                                  self.statuses)
+        result.metrics = {'name': s.name, 'method': self.config.method, 'status': self.status,
+                          'reason': self.reason, 'steps': result.steps, 'alpha': result.alpha,
+                          **trajectory_metrics(trajectory),
+                          'solve_time_us_median': _percentile(solve_times, 50),
+                          'solve_time_us_p99': _percentile(solve_times, 99)}
+        if s.robot is not None:
+            result.joint_positions = np.array(self.joints)
+            result.joint_velocities = np.array(self.joint_speeds)
+            result.metrics.update(space=self.config.space, **joint_metrics(
+                s.robot.model, result.joint_positions, result.joint_velocities, self.mismatches,
+                self.cone_ratios))
+        return result
+
+
+def _move_arm(robot, q, planned, qdot, dt, joint_speeds, twists, mismatches):
     """Execute one tick on the arm: (q after Δt, its camera pose); records q̇, the executed twist, mismatch.
 
-    Joint space: the controller's q̇. Camera space: its twist through damped least squares, scaled into
-    the speed box. A non-ok tick holds the arm (zero command).
+    Joint space: the session's q̇. Camera space: its twist through damped least squares, scaled into
+    the speed box. A tick that is not servoing holds the arm (zero command).
     """
     _, J = robot.model.camera_jacobian(q)
-    planned = np.asarray(output.twist, dtype=float)
-    if output.joint_velocities is not None:
-        qdot = np.asarray(output.joint_velocities, dtype=float)
-    elif output.status == 'ok' and np.any(planned):
+    planned = np.asarray(planned, dtype=float)
+    if qdot is not None:
+        qdot = np.asarray(qdot, dtype=float)
+    elif np.any(planned):
         qdot = scale_into_box(damped_least_squares(J, planned), robot.model.velocity)
     else:
         qdot = np.zeros(robot.model.n)

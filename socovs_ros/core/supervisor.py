@@ -8,9 +8,10 @@ States and their command (the twist, or joint velocity, that the node publishes)
   disabled   not enabled: one zero command at the transition into it, then nothing (another command
              source may take over)
   waiting    enabled, but servoing cannot start yet (no camera_info, no goal, no features yet): zero
-  fault      the goal is implausible, or the control law failed (and no fallback answered): zero
-  lost       the data stopped being usable (stale features or joint states, the tracker lost the
-             target, an input rejected as implausible): zero
+  fault      the goal is implausible, the robot model changed while enabled, or the control law
+             failed (and no fallback answered): zero
+  lost       the data stopped being usable (stale features or joint states, stamped in the future,
+             the tracker lost the target, an input rejected as implausible, a clock jump): zero
   converged  every error within its threshold (leaving it needs RESUME_FACTOR times the feature
              threshold: no chattering at the goal): zero
   servoing   the control law's command
@@ -22,6 +23,8 @@ from dataclasses import dataclass
 from typing import Callable, Optional, Tuple
 
 import numpy as np
+
+from socovs_ros.core.clock import age_problem
 
 #: Once converged, servoing resumes only when the feature error exceeds this many times the threshold.
 RESUME_FACTOR = 2.0
@@ -59,13 +62,14 @@ class TickInputs:
     enabled: bool
     feature_timeout_s: float
     waiting: str = ''            # why servoing cannot start yet (no camera_info, no goal, no features)
-    goal_problem: str = ''       # why the goal is implausible
+    fault: str = ''              # why the loop cannot run: an implausible goal, a robot model changed
     data_age_s: Optional[float] = None
     tracker_lost: str = ''       # the tracker reported 'lost' for an image newer than the measurement
     rejected: str = ''           # the newest input was rejected by a plausibility gate
     errors: Optional[Tuple[float, float, float, float]] = None
     joint_age_s: Optional[float] = None        # joint space: age of the newest joint positions
     joint_timeout_s: float = math.inf
+    clock_jump: str = ''         # the clock jumped; '' once data stamped after the jump arrived
 
 
 @dataclass(frozen=True)
@@ -139,8 +143,8 @@ class ServoSupervisor:
 
     def _problem(self, inputs: TickInputs):
         """(state, reason) of the first rule that stops the arm, or (None, '')."""
-        if inputs.goal_problem:
-            return ServoState.FAULT, inputs.goal_problem
+        if inputs.fault:
+            return ServoState.FAULT, inputs.fault
         if inputs.waiting:
             return ServoState.WAITING, inputs.waiting
         state, reason = self.data_problem(inputs)
@@ -151,18 +155,21 @@ class ServoSupervisor:
     @staticmethod
     def data_problem(inputs: TickInputs):
         """(state, reason) when the measurement cannot be used (none, stale, lost, rejected); (None, '')."""
+        if inputs.clock_jump:
+            return ServoState.LOST, inputs.clock_jump
         if inputs.rejected:
             return ServoState.LOST, f'rejected: {inputs.rejected}'
         if inputs.data_age_s is None:
             return ServoState.WAITING, 'no features yet'
-        if inputs.data_age_s > inputs.feature_timeout_s:
-            return ServoState.LOST, (f'newest features are {inputs.data_age_s:.3f} s old '
-                                     f'(feature_timeout {inputs.feature_timeout_s} s)')
+        stale = age_problem(inputs.data_age_s, inputs.feature_timeout_s, 'newest features are')
+        if stale:
+            return ServoState.LOST, stale.replace('timeout', 'feature_timeout')
         if inputs.tracker_lost:
             return ServoState.LOST, f'tracker: {inputs.tracker_lost}'
-        if inputs.joint_age_s is not None and inputs.joint_age_s > inputs.joint_timeout_s:
-            return ServoState.LOST, (f'newest joint_states are {inputs.joint_age_s:.3f} s old '
-                                     f'(joint_state_timeout {inputs.joint_timeout_s} s)')
+        if inputs.joint_age_s is not None:
+            stale = age_problem(inputs.joint_age_s, inputs.joint_timeout_s, 'newest joint_states are')
+            if stale:
+                return ServoState.LOST, stale.replace('timeout', 'joint_state_timeout')
         return None, ''
 
     def _converged(self, errors) -> bool:

@@ -35,7 +35,8 @@ from socovs_ros.core.pose import invert_transform
 from socovs_ros.nodes.conversions import (RECORD_QOS, CameraInfoReader, InputGuard, MalformedMessage,
                                           check_stamp, diagnostic, diagnostic_values, polygon_from_points,
                                           pose_msg_from_transform)
-from socovs_ros.nodes.parameters import LiveParameters, Spec, declare, pose_parameter
+from socovs_ros.core.settings import pose_parameter
+from socovs_ros.nodes.parameters import LiveParameters, Spec, declare
 from socovs_ros.nodes.runtime import run
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.vision.encodings import ENCODINGS, ImageFormatError, image_from_buffer

@@ -1,49 +1,40 @@
 """Declared, described, validated and live-applied node parameters (what `ros2 param set` talks to).
 
-A node lists its parameters as `Spec`s and gives two functions: `build(values) -> settings` raises
-ConfigError (one line) for a bad combination, `apply(settings)` makes valid settings take effect.
+A node lists its parameters as `Spec`s (core.schema) and gives two functions: `build(values) -> settings`
+raises ConfigError (one line) for a bad combination, `apply(settings)` makes valid settings take effect.
 `LiveParameters` validates in the on-set callback (a rejected value keeps the old one and returns
 the ConfigError text as the reason) and applies in the post-set callback.
 """
-import math
-from dataclasses import dataclass
-from typing import Any, Callable, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Sequence
 
-import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.parameter import Parameter
 
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.pose import transform_from_xyz_rpy_deg
+from socovs_ros.core.schema import ARRAY, Spec
 
 
-@dataclass(frozen=True)
-class Spec:
-    """One parameter: name, default (its type is the parameter's type), description, range or choices."""
+def descriptor(spec: Spec) -> ParameterDescriptor:
+    """The ROS ParameterDescriptor of a Spec: description, read-only, range or choices."""
+    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    if spec.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    if spec.range is not None and isinstance(spec.default, bool):
+        raise TypeError(f'{spec.name}: a range needs a numeric default')
+    if spec.range is not None and isinstance(spec.default, int):
+        low, high = (int(v) for v in spec.range)
+        d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+    elif spec.range is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.range[0]),
+                                                     to_value=float(spec.range[1]), step=0.0)]
+    return d
 
-    name: str
-    default: Any
-    description: str
-    range: Optional[Tuple[float, float]] = None
-    choices: Tuple[str, ...] = ()
-    read_only: bool = False
-    reset_by: Tuple[str, ...] = ()     # an array set back to [] when one of these changes without it
 
-    def descriptor(self) -> ParameterDescriptor:
-        d = ParameterDescriptor(description=self.description, read_only=self.read_only)
-        if self.choices:
-            d.additional_constraints = 'one of: ' + ', '.join(self.choices)
-        if self.range is not None and isinstance(self.default, bool):
-            raise TypeError(f'{self.name}: a range needs a numeric default')
-        if self.range is not None and isinstance(self.default, int):
-            low, high = (int(v) for v in self.range)
-            d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
-        elif self.range is not None:
-            d.floating_point_range = [FloatingPointRange(from_value=float(self.range[0]),
-                                                         to_value=float(self.range[1]), step=0.0)]
-        return d
+def ros_default(spec: Spec):
+    """The default as rclpy declares it (an unset double array as its type)."""
+    return Parameter.Type.DOUBLE_ARRAY if spec.default is ARRAY else spec.default
 
 
 class LiveParameters:
@@ -94,22 +85,13 @@ class LiveParameters:
 def declare(node, specs: Sequence[Spec]) -> Dict[str, Any]:
     """Declare the parameters (overrides from --ros-args apply); name -> value, ConfigError if one is bad."""
     try:
-        declared = node.declare_parameters('', [(s.name, s.default, s.descriptor()) for s in specs])
+        declared = node.declare_parameters('', [(s.name, ros_default(s), descriptor(s)) for s in specs])
     except (InvalidParameterValueException, InvalidParameterTypeException) as error:
         raise ConfigError(one_line(error)) from None
     values = {p.name: plain(p.value) for p in declared}
     for spec in specs:
         check_choice(spec, values[spec.name])
     return values
-
-
-def pose_parameter(value, name: str) -> Optional[np.ndarray]:
-    """[x, y, z, roll, pitch, yaw_deg] as a 4x4 transform; None for unset or []."""
-    if not value:
-        return None
-    if len(value) != 6 or not all(math.isfinite(v) for v in value):
-        raise ConfigError(f'{name}: expected [x, y, z, roll_deg, pitch_deg, yaw_deg] or [], got {value}')
-    return transform_from_xyz_rpy_deg(value[:3], value[3:])
 
 
 def check_choice(spec: Spec, value) -> None:

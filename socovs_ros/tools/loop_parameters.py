@@ -8,6 +8,7 @@ from typing import Optional
 
 import numpy as np
 
+from socovs_ros.core.settings import MISCALIBRATED_REPROJECTION_PX
 from socovs_ros.tools.ros_processes import CONTROLLER
 
 
@@ -35,10 +36,6 @@ def taught_goal(scenario) -> dict:
             'desired_pose': [float(v) for v in np.concatenate((xyz, rpy_deg))]}
 
 
-#: max_reprojection_px of the loop for a scenario whose controller believes other intrinsics.
-MISCALIBRATED_REPROJECTION_PX = 50.0
-
-
 def scenario_parameters(scenario) -> dict:
     """Controller parameters that the scenario fixes: the taught goal, bounds, limits, thresholds, law."""
     config = scenario.controller
@@ -55,10 +52,7 @@ def scenario_parameters(scenario) -> dict:
               'angular_velocity_limit': config.angular_velocity_limit}
     values.update({k: float(v) for k, v in limits.items() if v is not None})   # else the params file's
     if scenario.controller_camera != scenario.camera:
-        # A deliberately miscalibrated CameraInfo (Cases 7, 8: fx -15%, fy +15%): no rigid pose fits the
-        # features exactly with it, the tracker's pose reprojects up to 32 px (11% of the target's
-        # extent) away, so the consistency gate is widened for these cases only.
-        values['max_reprojection_px'] = MISCALIBRATED_REPROJECTION_PX
+        values['max_reprojection_px'] = MISCALIBRATED_REPROJECTION_PX   # core.settings says why
     return {**values, **arm_parameters(scenario), **taught_goal(scenario)}
 
 

@@ -1,0 +1,121 @@
+"""The parameter schema: every node parameter declared once, with its type (the default's), range or
+choices, description, and whether it can be changed live (`read_only`: only at start-up).
+
+The nodes declare these (socovs_ros.nodes.parameters turns a `Spec` into a ROS ParameterDescriptor),
+validate live changes with them, and refuse a parameters file key that no table declares, naming the
+nearest known key. The rules that tie keys together live in core.settings (the controller's).
+"""
+from dataclasses import dataclass
+from typing import Any, Optional, Tuple
+
+from socovs_ros.core.interaction import DEPTH_MODES
+from socovs_ros.core.servo import METHODS, PBVS_ROTATIONS, SPACES
+
+#: The default of a double-array parameter that is unset at start (declared with that type, no value).
+ARRAY = 'double_array'
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One parameter: name, default (its type is the parameter's type), description, range or choices."""
+
+    name: str
+    default: Any
+    description: str
+    range: Optional[Tuple[float, float]] = None
+    choices: Tuple[str, ...] = ()
+    read_only: bool = False
+    reset_by: Tuple[str, ...] = ()     # an array set back to [] when one of these changes without it
+
+
+#: visual_servo_controller (core.settings.build_settings turns the values into Settings).
+CONTROLLER = (
+    Spec('method', 'soco', 'control law: soco (eqs. 3.16-3.23), ibvs or pbvs', choices=METHODS),
+    Spec('rate_hz', 10.0, 'control rate; the Δt of (3.18)-(3.19) is 1/rate_hz', (0.1, 1000.0)),
+    Spec('tick_on_features', False, 'tick on every new features message (less latency) instead of the timer, '
+         'which then only ticks to stop the arm when features are stale; Δt stays 1/rate_hz, so set rate_hz '
+         'to the camera rate'),
+    Spec('lambda', 0.99, 'error-reduction rate λ of (3.17), per tick, in (0, 1) (checked even while '
+         'convergence_time_constant replaces it)', (0.0, 1.0)),
+    Spec('gain', 0.125, 'IBVS/PBVS per-tick gain in (0, 1]: each tick removes this fraction of the error '
+         '(checked even while convergence_time_constant replaces it)', (0.0, 1.0)),
+    Spec('convergence_time_constant', 0.0, 'τ in s; > 0 makes the error decay as exp(-t/τ) at any rate_hz: '
+         'λ = exp(-Δt/τ) and gain = 1 - exp(-Δt/τ) replace lambda and gain; 0: use them', (0.0, 1e4)),
+    Spec('alpha', -1.0, 'α of (3.16) (>= 0); -1: automatic, eq. (5.1) at the first tick', (-1.0, 1e9)),
+    Spec('feature_weight', 0.0, 'weight of the pixel errors inside (3.17); 0: 1/f (normalised units)',
+         (0.0, 1e6)),
+    Spec('depth_mode', 'current', 'depths and features of the interaction matrix L', choices=DEPTH_MODES),
+    Spec('pbvs_rotation', 'rpy', 'PBVS rotation error: roll-pitch-yaw (eq. 2.4) or theta_u',
+         choices=PBVS_ROTATIONS),
+    Spec('image_bounds', ARRAY, '[u_min, v_min, u_max, v_max] px of the visibility constraint (3.22); '
+         'unset or []: none'),
+    Spec('linear_velocity_limit', 0.05, 'per-axis |v| bound of (3.23), m/s; always finite (no unbounded '
+         'servoing on a robot)', (1e-4, 5.0)),
+    Spec('angular_velocity_limit', 0.5, 'per-axis |ω| bound of (3.23), rad/s; always finite', (1e-4, 10.0)),
+    Spec('axis_mask', [True] * 6, '[vx, vy, vz, wx, wy, wz]: false holds that camera twist axis at '
+         'exactly 0'),
+    Spec('feature_timeout', 0.3, 'features older than this (s, by header stamp) stop the robot: lost. In '
+         'timer mode (tick_on_features false) every tick until then answers the newest features, so a '
+         'robot keeps moving on them for up to this long after the last image', (0.001, 2.0)),
+    Spec('image_margin_px', 5.0, 'plausibility: a feature further than this outside the image is rejected '
+         '(lost)', (0.0, 1000.0)),
+    Spec('min_separation_px', 2.0, 'plausibility: two features closer than this are not distinct (lost)',
+         (0.0, 1000.0)),
+    Spec('max_reprojection_px', 5.0, 'plausibility: the target seen at target_pose must reproject within '
+         'this of the features (lost)', (1e-3, 1000.0)),
+    Spec('working_range_m', [0.02, 3.0], '[near, far] m: every target point (measured, and of the goal) '
+         'must lie in front of the camera at a depth in this range (lost / fault)'),
+    Spec('converged_feature_px', 0.5, 'converged when every point is within this distance of s* (px)',
+         (1e-6, 1e4)),
+    Spec('converged_position_m', 0.001, '... and the estimated camera position within this (m)', (1e-9, 1e3)),
+    Spec('converged_rotation_deg', 0.1, '... and the estimated camera rotation within this (deg)',
+         (1e-9, 360.0)),
+    Spec('fallback_to_ibvs', False, 'when SOCO or PBVS fails on a tick, command IBVS for that tick '
+         '(a diagnostic says so) instead of stopping with fault'),
+    Spec('uncertainty_focal_rel', 0.0, 'robust SOCO (core.robust_soco; camera space only, ignored with space '
+         'joint): |f/f_true - 1| bound of fx and fy', (0.0, 0.5)),
+    Spec('uncertainty_principal_px', 0.0, 'robust SOCO: |c - c_true| bound of cx and cy (px)', (0.0, 200.0)),
+    Spec('uncertainty_depth_rel', 0.0, 'robust SOCO: |Z_true/Z - 1| bound of every depth', (0.0, 0.5)),
+    Spec('uncertainty_noise_px', 0.0, 'robust SOCO: bound of the pixel noise of every coordinate',
+         (0.0, 20.0)),
+    Spec('uncertainty_latency_s', 0.0, 'delay of a command beyond the age of the features it answers '
+         '(transport, the driver) (s): in robust SOCO\'s (3.22), and in joint space the joint limits hold '
+         'over it too', (0.0, 0.5)),
+    Spec('latency_compensation', True, 'robust SOCO: the visibility constraint (3.22) holds over the '
+         'measured age of the answered features plus uncertainty_latency_s, not one tick only'),
+    Spec('max_latency_s', 0.2, 'cap of that latency (s); features older than this are answered as if '
+         'this old', (0.0, 1.0)),
+    Spec('start_enabled', False, 'servo as soon as data arrives; false: wait for ~/enable', read_only=True),
+    Spec('scenario', '', 'scenario file or case name (config/cases): target model and goal', read_only=True),
+    Spec('target_file', '', 'target model file, when no scenario is given', read_only=True),
+    Spec('desired_pose', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_target_camera* (replaces the '
+         "scenario's desired pose)"),
+    Spec('desired_features', ARRAY, '[u1, v1, u2, v2, ...] px: s* (default: the target seen at '
+         'desired_pose); reset to [] when desired_pose alone is changed', reset_by=('desired_pose',)),
+    Spec('hand_eye', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_tool_camera; given, twists are published '
+         'in tool_frame (core.pose.twist_adjoint)', read_only=True),
+    Spec('tool_frame', 'tool0', 'frame_id of the twist when hand_eye is given', read_only=True),
+    Spec('twist_topic', 'servo_node/delta_twist_cmds', 'output topic of the twist', read_only=True),
+    Spec('space', 'camera', 'camera: plan and publish the camera twist; joint: plan the joint velocity of '
+         'the robot model (robot_description) and publish it on <joint_controller>/commands',
+         choices=SPACES, read_only=True),
+    Spec('robot_description_file', '', "joint space: URDF file of the arm; '': the robot_description topic "
+         '(std_msgs/String, transient-local, as robot_state_publisher publishes it)', read_only=True),
+    Spec('base_link', 'base_link', 'joint space: the chain base_link -> tip_link of the URDF',
+         read_only=True),
+    Spec('tip_link', 'tool0', 'joint space: the link that carries the camera (hand_eye: T_tip_camera)',
+         read_only=True),
+    Spec('joint_controller', 'forward_velocity_controller', 'joint space: the JointGroupVelocityController '
+         'whose <name>/commands (std_msgs/Float64MultiArray, model joint order) take the joint velocities',
+         read_only=True),
+    Spec('joint_limit_margin', 0.02, 'joint space: q_lo + margin <= q + q̇Δt <= q_hi - margin (rad, or m)',
+         (0.0, 1.0)),
+    Spec('joint_state_timeout', 0.1, 'joint space: joint_states older (by header stamp) than this (s), or '
+         'stamped in the future, stop the arm: lost', (0.001, 2.0)),
+    Spec('joint_position_tolerance', 0.01, 'joint space: joint_states outside the URDF range by more than '
+         'this (rad, or m) are rejected (lost)', (0.0, 1.0)),
+    Spec('joint_rate_tolerance', 0.2, 'joint space: joint_states that moved more than (|commanded q̇| + '
+         'this) x Δt since the last are rejected (rad/s: a jump, or a second source; lost)', (0.0, 100.0)),
+    Spec('max_joint_speed', ARRAY, 'joint space: per-joint speed bound (rad/s) that a robot_description '
+         'may not exceed; unset or []: the first model\'s own limits (a later model may not be faster)'),
+)

@@ -45,11 +45,13 @@ class LoopRecorder:
     `joint_states` (best effort: it accepts a reliable joint_state_broadcaster too) and
     `<joint_controller>/commands` appear only when an arm publishes them. With `bag`, every topic of the
     run (bag_topics() and the ones it analyses) is also written, as received, to a rosbag2 in MCAP at
-    that directory (run_bag.RunBag), closed by `close`.
+    that directory (run_bag.RunBag), closed by `close`. With `enclave` (the operator's, under the
+    ROS_SECURITY_* environment), it joins a loop that runs with security enforced.
     """
 
     def __init__(self, domain_id: int, twist_topic: str = 'servo_node/delta_twist_cmds',
-                 bag: Optional[Path] = None, joint_controller: str = 'forward_velocity_controller'):
+                 bag: Optional[Path] = None, joint_controller: str = 'forward_velocity_controller',
+                 enclave: Optional[str] = None):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticStatus
         from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
@@ -64,7 +66,9 @@ class LoopRecorder:
         self._rclpy, self._c = rclpy, c
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # read by the middleware at init
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        args = ['socovs_loop_recorder'] + (['--ros-args', '--enclave', enclave] if enclave else [])
+        rclpy.init(args=args, context=self.context, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('socovs_loop_recorder', context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)

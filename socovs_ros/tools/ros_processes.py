@@ -4,6 +4,7 @@
 
 Each node is its console script (what `ros2 run socovs_ros <node>` runs) with `--ros-args
 --params-file <file> -p <node>:<name>:=...`, in its own process group, logging to <log_dir>/<node>.log.
+With a `keystore` (socovs-keystore), each runs with security enforced as enclave /socovs/<node>.
 The lease keeps two socovs_ros users of this machine (socovs-demo, the tests, the benchmarks) off
 each other's domain. Imports no ROS module: the launch file and the tests use it without rclpy.
 """
@@ -18,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Dict, List, Optional
+
+from socovs_ros.tools.security_policy import enclave_path
 
 #: The three nodes of the loop, by console script (= node name).
 NODES = ('mock_camera_robot', 'feature_tracker', 'visual_servo_controller')
@@ -64,6 +67,12 @@ def ros_environment(domain_id: int) -> Dict[str, str]:
     return env
 
 
+def secure_environment(keystore: Path) -> Dict[str, str]:
+    """The environment in which rcl uses the keystore's enclaves and refuses to run without one."""
+    return {'ROS_SECURITY_ENABLE': 'true', 'ROS_SECURITY_STRATEGY': 'Enforce',
+            'ROS_SECURITY_KEYSTORE': str(Path(keystore).resolve())}
+
+
 def ros_arg(value) -> str:
     """A parameter value as `-p name:=value` text (YAML): floats keep a decimal point."""
     if isinstance(value, bool):
@@ -88,11 +97,12 @@ class NodeProcesses:
     """The loop's nodes as processes on one private domain; a context manager that always stops them.
 
     `parameters[node]` are `-p` overrides for that node (on top of `params_file`). Each process runs in
-    its own process group and logs to <log_dir>/<node>.log.
+    its own process group and logs to <log_dir>/<node>.log. With `keystore`, security is enforced and
+    each node is enclave /socovs/<node> of it.
     """
 
     def __init__(self, params_file: Path, parameters: Dict[str, dict], domain_id: Optional[int] = None,
-                 log_dir: Optional[Path] = None, nodes=NODES):
+                 log_dir: Optional[Path] = None, nodes=NODES, keystore: Optional[Path] = None):
         self.params_file = Path(params_file)
         self.parameters = parameters
         self.owns_domain = domain_id is None
@@ -100,9 +110,12 @@ class NodeProcesses:
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix='socovs_ros_'))
         self.nodes = tuple(nodes)
         self.processes: Dict[str, subprocess.Popen] = {}
+        self.keystore = keystore
 
     def command(self, node: str) -> List[str]:
         args = [executable(node), '--ros-args', '--params-file', str(self.params_file)]
+        if self.keystore is not None:
+            args += ['--enclave', enclave_path(node)]
         for name, value in self.parameters.get(node, {}).items():
             args += ['-p', f'{node}:{name}:={ros_arg(value)}']  # node-specific: wins over the file
         return args
@@ -111,10 +124,14 @@ class NodeProcesses:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for name in (node,) if node else self.nodes:
             log = open(self.log_dir / f'{name}.log', 'w')
-            self.processes[name] = subprocess.Popen(self.command(name), env=ros_environment(self.domain_id),
+            self.processes[name] = subprocess.Popen(self.command(name), env=self.environment(),
                                                     stdout=log, stderr=subprocess.STDOUT,
                                                     start_new_session=True)
             log.close()
+
+    def environment(self) -> Dict[str, str]:
+        secure = {} if self.keystore is None else secure_environment(self.keystore)
+        return {**ros_environment(self.domain_id), **secure}
 
     def dead(self) -> Dict[str, int]:
         """Processes that exited: name -> return code."""

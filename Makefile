@@ -5,6 +5,9 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 CASE ?= a255_exp3_rot60
 METHOD ?= soco
+# make demo SECURE=1: security enforced, every node its enclave of KEYSTORE (made when missing)
+SECURE ?= 0
+KEYSTORE ?= out/keystore
 
 .PHONY: demo test bench lint colcon-test clean
 
@@ -15,7 +18,9 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/socovs-demo --case $(CASE) --method $(METHOD) --out out
+	$(if $(filter 1,$(SECURE)),test -d $(KEYSTORE)/enclaves || $(VENV)/bin/socovs-keystore create $(KEYSTORE))
+	$(VENV)/bin/socovs-demo --case $(CASE) --method $(METHOD) --out out \
+		$(if $(filter 1,$(SECURE)),--keystore $(KEYSTORE))
 
 test: $(STAMP)
 	$(PY) -m pytest -q test

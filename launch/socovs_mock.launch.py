@@ -5,10 +5,11 @@
 Starts the same three nodes with the same parameters as `socovs-demo` (config/mock_demo.yaml plus the
 case's overrides from socovs_ros.tools.loop_parameters), without the recorder. With
 start_enabled:=false, enable with `ros2 service call /visual_servo_controller/enable std_srvs/srv/SetBool
-"{data: true}"`.
+"{data: true}"`. With keystore:=<dir> (socovs-keystore create <dir>), security is enforced and each node
+runs as enclave /socovs/<node> of it (docs/security.md); the ros2 CLI then needs the operator's enclave.
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -31,14 +32,25 @@ def nodes(context):
     with tempfile.NamedTemporaryFile('w', prefix='socovs_mock_', suffix='.yaml', delete=False) as case_file:
         yaml.safe_dump({name: {'ros__parameters': values} for name, values in overrides.items()}, case_file)
     params = [str(config_dir() / 'mock_demo.yaml'), case_file.name]
-    return [
+    secure, enclave = security(LaunchConfiguration('keystore').perform(context))
+    return secure + [
         Node(package='socovs_ros', executable='mock_camera_robot', name='mock_camera_robot', output='screen',
-             parameters=params),
+             parameters=params, ros_arguments=enclave('mock_camera_robot')),
         Node(package='socovs_ros', executable='feature_tracker', name='feature_tracker', output='screen',
-             parameters=params),
+             parameters=params, ros_arguments=enclave('feature_tracker')),
         Node(package='socovs_ros', executable='visual_servo_controller', name='visual_servo_controller',
-             output='screen', parameters=params),
+             output='screen', parameters=params, ros_arguments=enclave('visual_servo_controller')),
     ]
+
+
+def security(keystore: str):
+    """With a keystore: the ROS_SECURITY_* environment (enforced), and each node's --enclave argument."""
+    from socovs_ros.tools.ros_processes import secure_environment
+    from socovs_ros.tools.security_policy import enclave_path
+    if not keystore:
+        return [], lambda node: []
+    actions = [SetEnvironmentVariable(name, value) for name, value in secure_environment(keystore).items()]
+    return actions, lambda node: ['--enclave', enclave_path(node)]
 
 
 def generate_launch_description():
@@ -48,5 +60,8 @@ def generate_launch_description():
         DeclareLaunchArgument('method', default_value='soco', description='soco, ibvs or pbvs'),
         DeclareLaunchArgument('start_enabled', default_value='true',
                               description='servo at once (true) or wait for ~/enable (false)'),
+        DeclareLaunchArgument('keystore', default_value='',
+                              description="SROS2 keystore (socovs-keystore create): security enforced, "
+                              "each node its /socovs/<node> enclave; '': security off"),
         OpaqueFunction(function=nodes),
     ])

@@ -166,3 +166,18 @@ def test_cli_domain_reissue_and_errors(tmp_path, capsys):
     errors = capsys.readouterr().err.strip().splitlines()
     assert len(errors) == 3 and all(line.startswith('socovs-keystore: error: ') for line in errors)
     assert 'exists already' in errors[0] and '/intruder' in errors[1] and 'not a keystore' in errors[2]
+
+
+def test_demo_refuses_an_incomplete_keystore_in_one_line(tmp_path, capsys):
+    from socovs_ros.tools import demo
+    root = tmp_path / 'ks'
+    assert keystore_cli.main(['create', str(root)]) == 0
+    (root / 'enclaves' / 'socovs' / 'feature_tracker' / 'permissions.p7s').unlink()
+    capsys.readouterr()
+    assert demo.main(['--keystore', str(root), '--out', str(tmp_path / 'out'), '--no-bag']) == 2
+    assert demo.main(['--keystore', str(tmp_path / 'none'), '--out', str(tmp_path / 'out'), '--no-bag']) == 2
+    errors = capsys.readouterr().err.strip().splitlines()
+    assert errors == [f'socovs-demo: error: {root}: enclave /socovs/feature_tracker: missing permissions.p7s '
+                      '(socovs-keystore create makes them)',
+                      f'socovs-demo: error: {tmp_path / "none"}: not a keystore (make one with '
+                      f'socovs-keystore create {tmp_path / "none"})']

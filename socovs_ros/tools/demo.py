@@ -12,8 +12,15 @@ trajectories within their limits), <case>_<method>_ros.json / .md summaries (wit
 metrics of the EXECUTED joint states, as socovs-sim's) and the run as a rosbag2 in MCAP
 (<case>_<method>_ros_bag/, run_bag.RunBag; --no-bag: without) into --out. Progress goes to stderr
 every few seconds. The processes are stopped on every exit path, Ctrl-C included.
+
+    socovs-demo --keystore keystore                 # security enforced (make demo SECURE=1)
+
+With --keystore (socovs-keystore create), every node runs as its /socovs/<node> enclave and the
+recorder as --enclave (the operator's), with ROS_SECURITY_STRATEGY=Enforce; an incomplete keystore, or
+a middleware that refuses it, is a one-line error (exit 2) before anything starts.
 """
 import json
+import os
 import signal
 import sys
 import time
@@ -68,6 +75,8 @@ def main(argv=None) -> int:
                         help='extra controller parameter (repeatable), '
                         'e.g. -p convergence_time_constant:=1.0')
     parser.add_argument('--no-bag', action='store_true', help='do not write the run as a rosbag2 (MCAP)')
+    parser.add_argument('--keystore', type=Path, help='SROS2 keystore: run with security enforced')
+    parser.add_argument('--enclave', default='/socovs/operator', help="the recorder's enclave (--keystore)")
     args = parser.parse_args(argv)
     try:
         path = resolve_case(args.case)
@@ -84,14 +93,21 @@ def main(argv=None) -> int:
     out_dir, stem = Path(args.out), f'{scenario.name}_{args.method}_ros'
     parameters = loop_parameters(path, scenario, args.method, extra)
     space = parameters[CONTROLLER].get('space', 'camera')
-    processes = NodeProcesses(params_file, parameters, log_dir=out_dir / f'{stem}_logs')
+    processes = NodeProcesses(params_file, parameters, log_dir=out_dir / f'{stem}_logs',
+                              keystore=args.keystore)
+    problem = _security_problem(args.keystore, args.enclave, processes)
+    if problem:
+        processes.stop()
+        print(f'socovs-demo: error: {problem}', file=sys.stderr)
+        return 2
     print(f'socovs-demo: {scenario.name} with {args.method} on ROS_DOMAIN_ID {processes.domain_id} '
-          f'(node logs in {processes.log_dir})', file=sys.stderr)
+          f'(node logs in {processes.log_dir}){" with security enforced" if args.keystore else ""}',
+          file=sys.stderr)
     wall_start = time.monotonic()
     recorder = None
     bag = None if args.no_bag else out_dir / f'{stem}_bag'
     try:
-        recorder = LoopRecorder(processes.domain_id, bag=bag)
+        recorder = LoopRecorder(processes.domain_id, bag=bag, enclave=args.enclave if args.keystore else None)
         processes.start()
         status, reason, servo_s = run_loop(recorder, processes, args.timeout, _progress)
         recorder.spin(0.2)
@@ -141,6 +157,25 @@ def main(argv=None) -> int:
     for path in written:
         print(f'  wrote {path}')
     return 0 if status == 'converged' else 1
+
+
+def _security_problem(keystore, enclave: str, processes: NodeProcesses) -> str:
+    """'' without a keystore, or when every enclave of the run is complete and the middleware starts a
+    node with the recorder's, security enforced (then this process's environment enforces it too)."""
+    if keystore is None:
+        return ''
+    from socovs_ros.tools.keystore import KeystoreError, check_keystore, probe
+    from socovs_ros.tools.ros_processes import secure_environment
+    from socovs_ros.tools.security_policy import enclave_path
+    try:
+        check_keystore(keystore, [enclave_path(node) for node in processes.nodes] + [enclave])
+    except KeystoreError as error:
+        return str(error)
+    refused = probe(keystore, enclave, processes.domain_id)
+    if refused:
+        return f'security enforced, but the middleware refuses enclave {enclave}: {refused}'
+    os.environ.update(secure_environment(keystore))
+    return ''
 
 
 def _interrupt(signum, frame):

@@ -157,6 +157,8 @@ def missing_files(root: Path, enclave: str) -> List[str]:
 
 def check_keystore(root: Path, enclaves) -> None:
     """KeystoreError naming the first enclave that rmw could not use."""
+    if not (Path(root) / 'enclaves').is_dir():
+        raise KeystoreError(f'{root}: not a keystore (make one with socovs-keystore create {root})')
     for enclave in enclaves:
         missing = missing_files(root, enclave)
         if missing:
@@ -181,4 +183,4 @@ def probe(root: Path, enclave: str, domain_id: int, timeout: float = 30.0) -> st
     except subprocess.TimeoutExpired:
         return f'a node with enclave {enclave} did not start within {timeout:g} s'
     lines = [line.strip() for line in done.stderr.splitlines() if line.strip()]
-    return '' if done.returncode == 0 else ' '.join(lines[-2:])
+    return '' if done.returncode == 0 else ' '.join(lines[-2:]).split('RCLError: ')[-1]

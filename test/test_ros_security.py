@@ -16,6 +16,7 @@ import json
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -28,6 +29,7 @@ from socovs_ros.tools.loop_recorder import LoopRecorder, run_loop
 from socovs_ros.tools.ros_processes import CONTROLLER, NodeProcesses, ros_environment, secure_environment
 from socovs_ros.tools.security_policy import (ENCLAVE_NODE, NODE_DEFAULTS, OPERATOR, dds_grant,
                                               enclave_interfaces, enclave_path, grants, qualified)
+from conftest import FAST
 
 KINDS = ('publishes', 'subscribes', 'serves', 'calls')
 GRAPH_TIMEOUT_S = 40.0
@@ -123,7 +125,7 @@ from std_srvs.srv import SetBool
 
 enclave, seconds = sys.argv[1], float(sys.argv[2])
 rclpy.init(args=['intruder'] + (['--ros-args', '--enclave', enclave] if enclave else []))
-node = rclpy.create_node('intruder')
+node = rclpy.create_node(enclave.rsplit('/', 1)[1] if enclave else 'intruder')   # the enclave's own node
 reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 result = {}
 
@@ -205,24 +207,49 @@ def parameter(recorder: LoopRecorder, node: str, name: str):
     return future.result().values[0].double_value
 
 
-def test_intruders_cannot_reach_the_stack_and_the_operator_can(keystore, tmp_path, monkeypatch, ros_domain):
-    problem = probe(keystore, enclave_path(CONTROLLER), ros_domain)
-    if problem:
-        pytest.skip(f'no DDS security in this middleware: {problem}')
+@contextmanager
+def running_loop(tmp_path, monkeypatch, keystore=None):
+    """case1_general's loop, disabled, with data flowing: (processes, recorder (the operator), the
+    environment of a participant without security, that of one with it)."""
     path = resolve_case('case1_general')
-    parameters = loop_parameters(path, load_scenario(path), 'soco', {'convergence_time_constant': 1.0,
-                                 'linear_velocity_limit': 3.0, 'angular_velocity_limit': 4.0})
+    parameters = loop_parameters(path, load_scenario(path), 'soco', FAST)
     processes = NodeProcesses(config_dir() / 'mock_demo.yaml', parameters, log_dir=tmp_path / 'logs',
                               keystore=keystore)
     open_env = {k: v for k, v in ros_environment(processes.domain_id).items()
                 if not k.startswith('ROS_SECURITY_')}
-    secure = {**open_env, **secure_environment(keystore)}
+    secure = {**open_env, **secure_environment(keystore)} if keystore else open_env
     for key, value in secure.items():
         monkeypatch.setenv(key, value)
-    recorder = LoopRecorder(processes.domain_id, enclave=enclave_path(OPERATOR))
+    recorder = LoopRecorder(processes.domain_id, enclave=enclave_path(OPERATOR) if keystore else None)
     try:
         processes.start()
         assert recorder.spin_until(recorder.ready, 60.0), {n: processes.log_tail(n) for n in processes.nodes}
+        yield processes, recorder, open_env, secure
+    finally:
+        processes.stop()
+        recorder.close()
+
+
+def test_without_security_an_intruder_enables_the_controller_and_moves_the_camera(tmp_path, monkeypatch):
+    """The default stays open, as ROS 2's: what the secure test refuses reaches the stack here."""
+    with running_loop(tmp_path, monkeypatch) as (processes, recorder, open_env, _):
+        first_pose = recorder.poses[-1][1]
+        outcome = intrude(open_env, '')
+        assert outcome['enable'].startswith('answered') and 'success=True' in outcome['enable'], outcome
+        assert outcome['set_parameter'].startswith('answered'), outcome
+        assert parameter(recorder, CONTROLLER, 'linear_velocity_limit') == 4.5
+        assert all(outcome['matched'].values()) and outcome['images_received'] > 0, outcome
+        recorder.spin_until(lambda: recorder.state() not in (None, 'disabled'), 10.0)
+        assert recorder.state() != 'disabled'
+        recorder.spin(2.0)
+        assert not np.allclose(recorder.poses[-1][1], first_pose, atol=1e-6), 'the camera did not move'
+
+
+def test_intruders_cannot_reach_the_stack_and_the_operator_can(keystore, tmp_path, monkeypatch, ros_domain):
+    problem = probe(keystore, enclave_path(CONTROLLER), ros_domain)
+    if problem:
+        pytest.skip(f'no DDS security in this middleware: {problem}')
+    with running_loop(tmp_path, monkeypatch, keystore) as (processes, recorder, open_env, secure):
         first_pose = recorder.poses[-1][1]
         outcomes = {'no security': intrude(open_env, ''),
                     'an enclave without permissions': intrude(secure, INTRUDER_ENCLAVE),
@@ -236,13 +263,10 @@ def test_intruders_cannot_reach_the_stack_and_the_operator_can(keystore, tmp_pat
         for who in ('no security', 'an enclave without permissions'):
             assert outcomes[who]['images_received'] == 0, (who, outcomes[who])
         assert recorder.state() == 'disabled'
-        assert parameter(recorder, CONTROLLER, 'linear_velocity_limit') == 3.0
+        assert parameter(recorder, CONTROLLER, 'linear_velocity_limit') == FAST['linear_velocity_limit']
         assert np.allclose(recorder.poses[-1][1], first_pose, atol=1e-9), 'the camera moved'
         values = recorder.set_parameters(CONTROLLER, {'linear_velocity_limit': 2.5})
         assert values[0].successful, values       # the operator may
         assert parameter(recorder, CONTROLLER, 'linear_velocity_limit') == 2.5
         status, reason, _ = run_loop(recorder, processes, 60.0)
         assert status == 'converged', reason
-    finally:
-        processes.stop()
-        recorder.close()

@@ -13,11 +13,12 @@ import time
 from pathlib import Path
 
 from socovs_ros.tools.cli import OneLineParser
+from socovs_ros.tools.security_policy import ALL_DOMAINS
 
 
 def _domain(text: str) -> int:
     value = int(text)
-    if not 0 <= value <= 232:
+    if not 0 <= value <= ALL_DOMAINS[1]:
         raise ValueError(text)
     return value
 
@@ -27,7 +28,7 @@ def _parser() -> OneLineParser:
     verbs = parser.add_subparsers(dest='verb', required=True)
     create = verbs.add_parser('create', help='a new keystore with every enclave')
     create.add_argument('keystore', type=Path)
-    create.add_argument('--domain', type=_domain, help='the one ROS_DOMAIN_ID allowed (default: 0-232)')
+    create.add_argument('--domain', type=_domain, help='the one ROS_DOMAIN_ID allowed (default: 0-230)')
     create.add_argument('--days', type=int, default=3650, help='validity of the certificates')
     enclave = verbs.add_parser('enclave', help="re-issue one enclave's key, certificate and permissions")
     enclave.add_argument('keystore', type=Path)
@@ -44,7 +45,7 @@ def _parser() -> OneLineParser:
 def main(argv=None) -> int:
     from socovs_ros.tools.keystore import (KeystoreError, check_keystore, create_enclave, create_keystore,
                                            probe)
-    from socovs_ros.tools.security_policy import ALL_DOMAINS, grants
+    from socovs_ros.tools.security_policy import grants
     args = _parser().parse_args(argv)
     table = grants()
     try:

@@ -26,8 +26,9 @@ OPERATOR = 'operator'
 #: The node an enclave's participant runs, where it is not the enclave's name: the operator is
 #: socovs-demo's (and the tests') recorder.
 ENCLAVE_NODE = {OPERATOR: 'socovs_loop_recorder'}
-#: Every valid DDS domain id (rcl refuses > 232); `socovs-keystore create --domain N` narrows it.
-ALL_DOMAINS = (0, 232)
+#: The domain ids of the governance and permissions: 0-230, all that both Fast DDS (<= 232) and Cyclone
+#: DDS's security plugins (<= 230, and an <id_range> needs its <max>) take; `--domain N` narrows it.
+ALL_DOMAINS = (0, 230)
 JOINT_COMMANDS = 'forward_velocity_controller/commands'
 TWIST_COMMANDS = 'servo_node/delta_twist_cmds'
 ARM_COMMANDS = (JOINT_COMMANDS, TWIST_COMMANDS)

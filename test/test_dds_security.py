@@ -1,8 +1,8 @@
 """The keystore under a real DDS-Security implementation: Cyclone DDS's builtin plugins (PKI-DH
 authentication, permissions access control, AES-GCM crypto), which the PyPI rmw_fastrtps lacks.
 
-test/dds_security/dds_security_check.c is one Cyclone participant with an enclave of the keystore given
-as rmw_cyclonedds gives it (the dds.sec.* properties), or without security, writing or reading one DDS
+test/dds_security/dds_security_check.c is one Cyclone participant with an enclave of the keystore (its
+files as the specification's dds.sec.* properties), or without security, writing or reading one DDS
 topic by its mangled name. Pairs of them show the governance and permissions enforced: the stack's own
 enclaves talk; a participant without security, one whose certificate another CA signed, and enclaves
 without the permission do not: their endpoint is refused, or nothing reaches the reader. Needs a C

@@ -4,7 +4,7 @@
  *   dds_security_check PLUGINS KEYSTORE ENCLAVE|- DOMAIN pub|sub TOPIC SECONDS
  *
  * PLUGINS: the directory of Cyclone's libdds_security_{auth,ac,crypto}.so. The enclave's files are
- * given as rmw_cyclonedds gives them (the dds.sec.* properties of the DDS Security specification).
+ * given as the dds.sec.* participant properties of the DDS Security specification.
  * Prints one line: "refused participant|topic|writer|reader" or "created matched=N received=M".
  */
 #include <stdio.h>

@@ -265,8 +265,8 @@ def test_intruders_cannot_reach_the_stack_and_the_operator_can(keystore, tmp_pat
         assert recorder.state() == 'disabled'
         assert parameter(recorder, CONTROLLER, 'linear_velocity_limit') == FAST['linear_velocity_limit']
         assert np.allclose(recorder.poses[-1][1], first_pose, atol=1e-9), 'the camera moved'
-        values = recorder.set_parameters(CONTROLLER, {'linear_velocity_limit': 2.5})
-        assert values[0].successful, values       # the operator may
-        assert parameter(recorder, CONTROLLER, 'linear_velocity_limit') == 2.5
+        values = recorder.set_parameters(CONTROLLER, {'linear_velocity_limit': 3.5})
+        assert values[0].successful, values   # the operator may (up: a lower limit may leave λ infeasible)
+        assert parameter(recorder, CONTROLLER, 'linear_velocity_limit') == 3.5
         status, reason, _ = run_loop(recorder, processes, 60.0)
         assert status == 'converged', reason

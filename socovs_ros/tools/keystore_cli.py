@@ -16,7 +16,7 @@ from socovs_ros.tools.cli import OneLineParser
 from socovs_ros.tools.security_policy import ALL_DOMAINS
 
 
-def _domain(text: str) -> int:
+def domain_id(text: str) -> int:
     value = int(text)
     if not 0 <= value <= ALL_DOMAINS[1]:
         raise ValueError(text)
@@ -28,7 +28,7 @@ def _parser() -> OneLineParser:
     verbs = parser.add_subparsers(dest='verb', required=True)
     create = verbs.add_parser('create', help='a new keystore with every enclave')
     create.add_argument('keystore', type=Path)
-    create.add_argument('--domain', type=_domain, help='the one ROS_DOMAIN_ID allowed (default: 0-230)')
+    create.add_argument('--domain', type=domain_id, help='the one ROS_DOMAIN_ID allowed (default: 0-230)')
     create.add_argument('--days', type=int, default=3650, help='validity of the certificates')
     enclave = verbs.add_parser('enclave', help="re-issue one enclave's key, certificate and permissions")
     enclave.add_argument('keystore', type=Path)
@@ -37,7 +37,7 @@ def _parser() -> OneLineParser:
     check = verbs.add_parser('check', help='every enclave complete, and a node starts with each enforced')
     check.add_argument('keystore', type=Path)
     check.add_argument('--enclave', action='append', help='only these (repeatable)')
-    check.add_argument('--domain', type=_domain, default=0, help='ROS_DOMAIN_ID of the test node')
+    check.add_argument('--domain', type=domain_id, default=0, help='ROS_DOMAIN_ID of the test node')
     verbs.add_parser('list', help="each enclave's DDS topics, as its permissions.xml allows them")
     return parser
 

@@ -7,9 +7,14 @@ topic by its mangled name. Pairs of them show the governance and permissions enf
 enclaves talk; a participant without security, one whose certificate another CA signed, and enclaves
 without the permission do not: their endpoint is refused, or nothing reaches the reader. Needs a C
 compiler and Debian's cyclonedds-dev, cyclonedds-tools and libddsc0debian (which has the plugins).
+A packet capture shows the data encrypted: the sample's text is on the wire without security, and not
+between two enclaves.
 """
+import os
 import shutil
+import socket
 import subprocess
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -97,11 +102,12 @@ CASES = [
 ]
 
 
-def participant(check: Path, keystores, enclave: str, domain: int, role: str, topic: str) -> str:
+def participant(check: Path, keystores, enclave: str, domain: int, role: str, topic: str,
+                seconds: float = SECONDS) -> str:
     ours, stranger = keystores
     root = stranger if enclave.startswith('stranger:') else ours
     done = subprocess.run([str(check), str(PLUGINS), str(root), enclave.split(':')[-1], str(domain), role,
-                           topic, str(SECONDS)], capture_output=True, text=True, timeout=60)
+                           topic, str(seconds)], capture_output=True, text=True, timeout=60)
     return done.stdout.strip().splitlines()[-1]
 
 
@@ -128,3 +134,51 @@ def test_the_keystore_is_enforced_by_dds_security(check, keystores):
             release_domain_id(domain)
     wrong = {what: result for what, result in results.items() if result[0] != result[1]}
     assert not wrong, wrong
+
+
+#: The sample text of dds_security_check.c.
+MARKER = b'socovs-dds-security-cleartext-marker'
+WIRE_SECONDS = 2.5
+TOPIC = 'rt/camera/image_raw'
+
+
+def captured_while(action) -> bytes:
+    """Every frame on every interface (loopback included) while `action()` runs: a raw packet socket."""
+    sniffer = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(0x0003))
+    sniffer.settimeout(0.1)
+    frames, done = [], threading.Event()
+
+    def capture():
+        while not done.is_set():
+            try:
+                frames.append(sniffer.recv(65535))
+            except socket.timeout:
+                pass
+    thread = threading.Thread(target=capture)
+    thread.start()
+    try:
+        result = action()
+    finally:
+        done.set()
+        thread.join()
+        sniffer.close()
+    return b''.join(frames), result
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='capturing packets needs root')
+def test_the_data_on_the_wire_is_encrypted(check, keystores):
+    """The same sample sent without security is on the wire in clear; between two enclaves it is not,
+    and still arrives."""
+    def pair(writer, reader):
+        domain = private_domain_id()
+        try:
+            with ThreadPoolExecutor(max_workers=2) as pool:
+                w, r = (pool.submit(participant, check, keystores, enclave, domain, role, TOPIC,
+                                    WIRE_SECONDS) for enclave, role in ((writer, 'pub'), (reader, 'sub')))
+                return outcome(w.result(), r.result())
+        finally:
+            release_domain_id(domain)
+    wire, result = captured_while(lambda: pair('-', '-'))
+    assert result == 'delivered' and MARKER in wire
+    wire, result = captured_while(lambda: pair(node('mock_camera_robot'), node('feature_tracker')))
+    assert result == 'delivered' and MARKER not in wire and b'RTPS' in wire

@@ -71,7 +71,7 @@ int main(int argc, char **argv)
   }
   uint32_t matched = 0, received = 0;
   dds_time_t end = dds_time() + (dds_time_t) (seconds * 1e9);
-  Probe sample = { .data = "probe" };
+  Probe sample = { .data = "socovs-dds-security-cleartext-marker" };   /* test_dds_security looks for it */
   while (dds_time() < end) {
     if (publish) {
       dds_publication_matched_status_t status;

@@ -26,6 +26,7 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-cryptography</exec_depend>
   <!-- clarabel: pip install clarabel (no rosdep key) -->
   <!-- rosbags (socovs-demo's rosbag2 recording): pip install rosbags (not declared as a rosdep key here) -->
 

@@ -22,7 +22,7 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.py')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'clarabel', 'opencv-python-headless', 'rosbags',
-                      'pyyaml', 'matplotlib'],
+                      'pyyaml', 'matplotlib', 'cryptography'],
     extras_require={'dask': ['dask[distributed]']},   # socovs-sweep --dask
     zip_safe=True,
     maintainer='socovs_ros maintainers',

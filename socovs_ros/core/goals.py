@@ -55,11 +55,26 @@ class GoalArbiter:
         depths = transform_points(T_camera_target, self.target_points)[:, 2]
         self.captured = ServoGoal(features_px.copy(), depths, invert_transform(T_camera_target))
 
+    def resolve_new(self, old, new, camera: PinholeCamera) -> str:
+        """Why the goal that settings `new` would give (after `old`) is implausible ('' if it is not)."""
+        captured = self.captured
+        if self.replaced(old, new):
+            self.captured = None
+        try:
+            return self.resolve(new, camera)[1]
+        finally:
+            self.captured = captured
+
     def desired_changed(self, old, new) -> None:
         """A new desired_pose / desired_features replaces a captured goal."""
-        if old is not None and not (_same_array(old.desired_pose, new.desired_pose)
-                                    and _same_array(old.desired_features, new.desired_features)):
+        if self.replaced(old, new):
             self.captured = None
+
+    @staticmethod
+    def replaced(old, new) -> bool:
+        """Settings `new` change desired_pose or desired_features of `old`."""
+        return old is not None and not (_same_array(old.desired_pose, new.desired_pose)
+                                        and _same_array(old.desired_features, new.desired_features))
 
 
 def same_goal(a: Optional[ServoGoal], b: Optional[ServoGoal]) -> bool:

@@ -96,8 +96,8 @@ class ServoSession:
     # ------------------------------------------------------------------------------ settings
     def check(self, settings: Settings) -> Settings:
         """The settings, or ConfigError when the goal they give is implausible with the current camera."""
-        if self.camera is not None and self.goals.captured is None:
-            problem = self.goals.resolve(settings, self.camera)[1]
+        if self.camera is not None:
+            problem = self.goals.resolve_new(self.settings, settings, self.camera)
             if problem:
                 raise ConfigError(problem)
         return settings

@@ -1,0 +1,246 @@
+"""core.session.ServoSession without rclpy: the state machine, goals, gates, clock jumps, the joint-state
+gates, the robot model fixed while enabled, the latency policy, levels, joint and camera space."""
+import math
+
+import numpy as np
+import pytest
+
+from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import invert_transform, points_in_frame, transform_from_xyz_rpy_deg
+from socovs_ros.core.robot import RobotModel
+from socovs_ros.core.scenario import load_scenario
+from socovs_ros.core.schema import ARRAY, CONTROLLER
+from socovs_ros.core.session import ERROR, OK, WARN, ServoSession
+from socovs_ros.core.settings import build_settings
+from socovs_ros.core.supervisor import ServoState
+from socovs_ros.nodes.runtime import config_dir, resolve_case
+
+CAMERA = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
+POINTS = np.array([[0.25, -0.25, 0.0], [0.25, 0.25, 0.0], [-0.25, 0.25, 0.0], [-0.25, -0.25, 0.0]])
+GOAL = transform_from_xyz_rpy_deg([0.0, 0.0, -1.5], [0.0, 0.0, 0.0])
+START = transform_from_xyz_rpy_deg([-0.4, 0.0, -2.1], [8.0, 6.0, 70.0])
+DT = 0.02
+
+
+def settings(space='camera', **overrides):
+    values = {s.name: (None if s.default is ARRAY else s.default) for s in CONTROLLER if not s.read_only}
+    values.update({'rate_hz': 1 / DT, 'linear_velocity_limit': 2.0, 'angular_velocity_limit': 3.0,
+                   **overrides})
+    return build_settings(values, len(POINTS), space)
+
+
+def camera_session(enabled=True, **overrides):
+    session = ServoSession(settings(**overrides), POINTS, scenario_goal_pose=GOAL, enabled=enabled)
+    session.set_camera(CAMERA)
+    return session
+
+
+def measure(session, T_target_camera, stamp, now=None):
+    T_camera_target = invert_transform(T_target_camera)
+    uv = CAMERA.project(points_in_frame(T_target_camera, POINTS))
+    return session.measure(stamp, uv, T_camera_target, stamp if now is None else now)
+
+
+def test_the_state_machine_from_disabled_to_converged():
+    session = ServoSession(settings(), POINTS, scenario_goal_pose=GOAL, enabled=False)
+    first = session.tick(1.0)
+    assert first.state == ServoState.DISABLED and first.command.publish is False   # nothing to stop yet
+    session.set_enabled(True)
+    d = session.tick(1.01)
+    assert (d.state, d.reason) == (ServoState.WAITING, 'no camera_info yet') and not np.any(d.command.values)
+    assert session.level(d) == WARN                  # waiting while enabled is not OK
+    session.set_camera(CAMERA)
+    assert session.tick(1.02).reason == 'no features yet'
+    measure(session, START, 1.03)
+    d = session.tick(1.03)
+    assert d.state == ServoState.SERVOING and np.any(d.command.values) and session.level(d) == OK
+    assert 'feature order changed' in measure(session, GOAL, 1.04)     # no such leap between two images
+    assert session.tick(1.04).state == ServoState.LOST
+    assert 'feature order changed' in session.tick(1.34).reason     # until a plausible measurement
+    measure(session, GOAL, 1.35)
+    d = session.tick(1.35)
+    assert d.state == ServoState.CONVERGED and not np.any(d.command.values)
+    session.set_enabled(False)
+    d = session.tick(1.36)
+    assert d.state == ServoState.DISABLED and not np.any(d.command.values)   # one zero at the transition
+    assert session.tick(1.37).command.publish is False
+
+
+def test_the_command_stays_inside_the_velocity_box_in_the_tool_frame():
+    hand_eye = transform_from_xyz_rpy_deg([0.0, 0.1, 0.3], [0.0, 0.0, 90.0])
+    session = ServoSession(settings(linear_velocity_limit=0.05, angular_velocity_limit=0.2), POINTS,
+                           scenario_goal_pose=GOAL, hand_eye=hand_eye, enabled=True)
+    session.set_camera(CAMERA)
+    measure(session, START, 1.0)
+    d = session.tick(1.0)
+    assert d.state == ServoState.SERVOING
+    assert np.all(np.abs(d.command.values[:3]) <= 0.05 + 1e-12)
+    assert np.all(np.abs(d.command.values[3:]) <= 0.2 + 1e-12)
+    assert not np.allclose(d.command.values, session.last.camera_twist)     # re-expressed in the tool
+
+
+@pytest.mark.parametrize('jump', [-5.0, 3.0])
+def test_a_clock_jump_stops_and_resumes_only_on_data_stamped_after_it(jump):
+    session = camera_session()
+    for k in range(5):
+        measure(session, START, 10.0 + k * DT)
+        assert session.tick(10.0 + k * DT).state == ServoState.SERVOING
+    after = 10.0 + 4 * DT + jump
+    d = session.tick(after)
+    assert d.state == ServoState.LOST and 'clock jumped ' + ('back' if jump < 0 else 'forward') in d.reason
+    assert not np.any(d.command.values)
+    assert 'not after the clock jump' in measure(session, START, after - 0.001, after + DT)
+    assert session.tick(after + DT).state == ServoState.LOST
+    assert measure(session, START, after + 1.5 * DT, after + 2 * DT) == ''
+    assert session.tick(after + 2 * DT).state == ServoState.SERVOING
+
+
+def test_features_stamped_in_the_future_are_stale():
+    session = camera_session()
+    measure(session, START, 10.0)
+    assert session.tick(10.0).state == ServoState.SERVOING
+    d = session.tick(10.0 - 0.04)        # inside the skew of two clocks: still fresh (no jump: 40 ms)
+    assert d.state == ServoState.LOST and 'clock jumped back' in d.reason
+    session = camera_session()
+    measure(session, START, 10.2, now=10.0)
+    d = session.tick(10.0)
+    assert d.state == ServoState.LOST and 'in the future' in d.reason
+
+
+def test_a_goal_from_parameters_replaces_a_captured_one_and_an_implausible_one_is_refused():
+    session = camera_session()
+    measure(session, START, 1.0)
+    assert session.capture_goal(1.0)[0]
+    np.testing.assert_allclose(session.goal.camera_pose, START)
+    with pytest.raises(ConfigError, match='behind the camera'):
+        session.check(settings(desired_pose=[0.0, 0.0, 1.5, 0.0, 0.0, 0.0]))
+    session.apply(settings(desired_pose=[0.0, 0.0, -1.2, 0.0, 0.0, 0.0]))
+    assert session.goals.captured is None and session.goal.camera_pose[2, 3] == pytest.approx(-1.2)
+
+
+def test_the_latency_policy_is_the_feature_age_plus_the_command_latency_capped():
+    session = camera_session(uncertainty_latency_s=0.01, max_latency_s=0.05)
+    measure(session, START, 1.0)
+    session.tick(1.02)
+    assert session.last.latency_s == pytest.approx(0.03)
+    measure(session, START, 1.04)
+    session.tick(1.2)                      # 0.16 s old: capped (and still inside feature_timeout 0.3)
+    assert session.last.latency_s == pytest.approx(0.05)
+
+
+# ---------------------------------------------------------------------------------------- joint space
+@pytest.fixture(scope='module')
+def arm():
+    scenario = load_scenario(resolve_case('a255_exp3_rot60'))
+    return scenario
+
+
+def joint_session(arm, **overrides):
+    s = arm
+    values = {'image_bounds': None, **overrides}
+    session = ServoSession(_arm_settings(s, **values), s.target_points, space='joint',
+                           scenario_goal_pose=s.desired_pose, hand_eye=s.robot.hand_eye, enabled=True)
+    session.set_camera(s.controller_camera)
+    assert session.set_robot(_urdf_model(s)) == ''
+    return session
+
+
+def _arm_settings(s, **overrides):
+    values = {sp.name: (None if sp.default is ARRAY else sp.default) for sp in CONTROLLER if not sp.read_only}
+    values.update(rate_hz=1 / s.dt, linear_velocity_limit=0.5, angular_velocity_limit=1.0,
+                  joint_state_timeout=0.5, feature_timeout=0.5, **overrides)
+    return build_settings(values, len(s.target_points), 'joint')
+
+
+def _urdf_model(s, path=None):
+    return RobotModel.from_urdf(path or s.robot.model_path, s.robot.base_link, s.robot.tip_link)
+
+
+def arm_measure(session, s, q, t):
+    T = s.robot.camera_pose(q)
+    uv = s.controller_camera.project(points_in_frame(T, s.target_points))
+    assert session.measure(t, uv, invert_transform(T), t) == ''
+
+
+def servo_arm(session, s, ticks=3, t0=1.0):
+    q, t = s.robot.initial_joints.copy(), t0
+    for _ in range(ticks):
+        arm_measure(session, s, q, t)
+        assert session.joint_positions(t, q, t) == ''
+        d = session.tick(t)
+        assert d.state == ServoState.SERVOING, d.reason
+        q, t = q + d.command.values * s.dt, t + s.dt
+    return q, t, d
+
+
+def test_joint_space_commands_the_model_joints_inside_their_speed_limits(arm):
+    session = joint_session(arm)
+    q, t, d = servo_arm(session, arm)
+    assert d.command.values.shape == (5,)
+    assert np.all(np.abs(d.command.values) <= session.robot.velocity + 1e-12)
+
+
+@pytest.mark.parametrize('bad, words', [
+    ('outside', 'outside its range'), ('jump', 'moved'), ('zeros', 'moved')])
+def test_implausible_joint_states_are_refused_and_stop_the_arm(arm, bad, words):
+    session = joint_session(arm)
+    q, t, _ = servo_arm(session, arm)
+    arm_measure(session, arm, q, t)
+    wrong = {'outside': np.where(np.arange(5) == 1, session.robot.upper[1] + 0.05, q),
+             'jump': q + np.array([1.0, 0, 0, 0, 0]), 'zeros': np.zeros(5)}[bad]
+    problem = session.joint_positions(t, wrong, t)
+    assert words in problem, problem
+    d = session.tick(t)
+    assert d.state == ServoState.LOST and words in d.reason and not np.any(d.command.values)
+    assert session.joint_positions(t + 0.01, q, t + 0.01) == ''     # the true positions again: servoing
+    assert session.tick(t + 0.01).state == ServoState.SERVOING
+
+
+def test_a_second_joint_states_source_is_refused(arm):
+    session = joint_session(arm)
+    q, t, _ = servo_arm(session, arm)
+    assert 'publishers on joint_states' in session.joint_positions(t, q, t, publishers=2)
+    session = joint_session(arm)
+    _, t, _ = servo_arm(session, arm)
+    q0 = arm.robot.initial_joints
+    session.set_enabled(False)               # another source may move the arm: no rate rule
+    assert session.joint_positions(t, q0, t, sequence=100) == ''
+    assert 'sequence 3 after 100' in session.joint_positions(t + 0.01, q0, t + 0.01, sequence=3)
+    answers = [session.joint_positions(t + 0.02 * k, q0, t + 0.02 * k, sequence=100 + k) for k in range(2, 8)]
+    assert all(answers[:5]) and answers[5] == ''       # SEQUENCE_SETTLE increasing ones, then used again
+
+
+def test_a_new_robot_model_while_enabled_faults_and_is_adopted_only_when_disabled(arm, tmp_path):
+    session = joint_session(arm)
+    servo_arm(session, arm)
+    longer = (config_dir() / 'robots' / 'crs_a255.urdf').read_text().replace(
+        'xyz="0 0 0.254"', 'xyz="0 0 0.354"', 1)
+    assert longer != (config_dir() / 'robots' / 'crs_a255.urdf').read_text()
+    path = tmp_path / 'longer.urdf'
+    path.write_text(longer)
+    old = session.robot
+    assert 'changed while enabled' in session.set_robot(_urdf_model(arm, path))
+    d = session.tick(10.0)
+    assert d.state == ServoState.FAULT and session.level(d) == ERROR
+    assert d.command.values.shape == (5,) and not np.any(d.command.values)
+    assert session.robot is old                             # the model the arm was enabled with
+    session.set_enabled(False)
+    assert session.robot is not old and session.model_fault == ''
+    d = session.tick(10.1)
+    assert session.level(d) == WARN and 'robot model changed' in session.status_values(d)['robot_model']
+
+
+def test_a_model_faster_than_max_joint_speed_or_with_other_joints_is_refused(arm, tmp_path):
+    text = (config_dir() / 'robots' / 'crs_a255.urdf').read_text()
+    fast = tmp_path / 'fast.urdf'
+    fast.write_text(text.replace('velocity="3.67"', 'velocity="36.7"'))
+    session = joint_session(arm)
+    session.set_enabled(False)
+    assert 'more than max_joint_speed' in session.set_robot(_urdf_model(arm, fast))   # wider than the first
+    session = joint_session(arm, max_joint_speed=[3.67, 3.67, 3.67, 11.8, 23.6])
+    session.set_enabled(False)
+    assert 'more than max_joint_speed 3.67' in session.set_robot(_urdf_model(arm, fast))
+    names = ('joint_1', 'joint_2', 'joint_3', 'joint_4', 'joint_5', 'joint_6')
+    assert 'are not those of joint_states' in session.set_robot(_urdf_model(arm, fast), names)
+    assert math.isfinite(session.robot.velocity[0]) and session.robot.velocity[0] == pytest.approx(3.67)

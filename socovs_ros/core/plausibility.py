@@ -165,11 +165,10 @@ class JointStateGate:
         """Forget the last accepted positions (a clock jump, a new model)."""
         self.last_stamp, self.last_q, self.last_sequence, self.settling = -math.inf, None, None, 0
 
-    def check(self, stamp: float, q: np.ndarray, max_speed: np.ndarray, window_s: float,
-              publishers: int = 1, sequence: Optional[int] = None) -> str:
+    def check(self, stamp: float, q: np.ndarray, max_speed: np.ndarray, publishers: int = 1,
+              sequence: Optional[int] = None) -> str:
         """'' and the positions are remembered, or why they are implausible. `max_speed`: the largest
-        |q̇| commanded over the time since the last accepted positions; the rate rule applies when those
-        are at most `window_s` old."""
+        |q̇| commanded over the time since the last accepted positions (inf: no rate rule)."""
         problem = self._source_problem(publishers, sequence)
         if problem:
             return problem
@@ -182,7 +181,7 @@ class JointStateGate:
             return (f'joint {self.names[j]} at {q[j]:.6g} is outside its range [{self.lower[j]:.6g}, '
                     f'{self.upper[j]:.6g}] (joint_position_tolerance {tol:g})')
         dt = stamp - self.last_stamp
-        if self.last_q is not None and dt <= window_s:
+        if self.last_q is not None:
             allowed = (np.abs(max_speed) + self.limits.rate_tolerance) * dt
             excess = np.abs(q - self.last_q) - allowed
             j = int(np.argmax(excess))

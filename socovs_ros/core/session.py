@@ -156,21 +156,22 @@ class ServoSession:
     def set_robot(self, model: RobotModel, joint_names: Sequence[str] = ()) -> str:
         """Joint space: the arm's chain (the camera at hand_eye on its tip); '' when adopted, else why not.
 
-        While enabled the model in use is kept: a different one stops the arm with fault and is adopted
-        at the next disable. It is adopted only when it names the joints of joint_states (`joint_names`,
-        the last message's; () before one arrived) and allows no more speed than max_joint_speed (or,
-        unset, than the first model)."""
+        While enabled the model in use is kept: a different one stops the arm with fault (until the next
+        disable, which adopts it if it passes the checks). It is adopted only when it names the joints of
+        joint_states (`joint_names`, the last message's; () before one arrived) and allows no more speed
+        than max_joint_speed (or, unset, than the first model)."""
         tool = model.with_tool(self.hand_eye if self.hand_eye is not None else np.eye(4))
         if self.robot is not None and _same_model(tool, self.robot):
             return ''
         problem = self._model_problem(tool, joint_names)
+        if self.enabled and self.robot is not None:
+            self.pending_model = None if problem else tool
+            change = problem or 'a different model'
+            self.model_fault = (f'robot_description changed while enabled ({change}): the model the arm '
+                                'was enabled with stays in use' + ('; disable to adopt the new one' if not problem else ''))
+            return self.model_fault
         if problem:
             return problem
-        if self.enabled and self.robot is not None:
-            self.pending_model = tool
-            self.model_fault = ('robot_description changed while enabled: the model the arm was enabled with '
-                                'stays in use; disable to adopt the new one')
-            return self.model_fault
         self._adopt(tool)
         return ''
 
@@ -202,15 +203,17 @@ class ServoSession:
         return JointStateGate(tool.lower, tool.upper, tool.joint_names, self.settings.joints)
 
     def set_enabled(self, enabled: bool) -> None:
-        """Enable (the controller starts afresh) or disable (a pending robot model is adopted)."""
+        """Enable (the controller starts afresh) or disable (clears a model fault, adopts a pending model)."""
         enabled = bool(enabled)
         if enabled and not self.enabled and self.controller is not None:
             self.controller.reset()
         if enabled:
             self.model_note = ''
         self.enabled = enabled
-        if not enabled and self.pending_model is not None:
-            self._adopt(self.pending_model)
+        if not enabled:
+            self.model_fault = ''
+            if self.pending_model is not None:
+                self._adopt(self.pending_model)
 
     def capture_goal(self, now: float) -> Tuple[bool, str]:
         """(success, message): the newest usable measurement becomes the goal."""
@@ -272,9 +275,8 @@ class ServoSession:
         self._watch_clock(now)
         if self.robot is None:
             return ''
-        window = self.settings.joint_state_timeout
         problem = self._before_jump(stamp) or self.joint_gate.check(
-            stamp, q, self._commanded_speed(stamp - window), window, publishers, sequence)
+            stamp, q, self._commanded_speed(self.joint_gate.last_stamp), publishers, sequence)
         self.rejected['joint_states'] = problem
         if not problem:
             self.joints = (stamp, q)

@@ -24,6 +24,8 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, JointState
@@ -47,6 +49,8 @@ from socovs_ros.nodes.targets import load_target_points
 DIAGNOSTICS_PERIOD_S = 1.0
 #: With tick_on_features, the timer checks this many times per feature_timeout that features still come.
 WATCHDOG_TICKS_PER_TIMEOUT = 10
+#: A forward step of ROS time this large calls the jump callback (the session's own rule is tighter).
+CLOCK_JUMP_FORWARD_S = 0.5
 COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 TRACKER_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -73,6 +77,10 @@ class VisualServoControllerNode(Node):
                                     enabled=fixed['start_enabled'])
         self._create_interfaces(fixed)
         self._apply(self.params.settings)
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(seconds=CLOCK_JUMP_FORWARD_S),
+                          min_backward=Duration(nanoseconds=-1)),
+            post_callback=self._on_clock_jump)
 
     def _create_interfaces(self, fixed: dict) -> None:
         if self.space == 'joint':
@@ -111,12 +119,22 @@ class VisualServoControllerNode(Node):
         if self.session is None:
             return
         self.session.apply(settings)
+        self._start_timer()
+
+    def _start_timer(self) -> None:
         if self.timer is not None:
             self.destroy_timer(self.timer)
+        settings = self.settings
         period = 1.0 / settings.rate_hz
         if settings.tick_on_features:   # a watchdog: no faster than needed to stop within the timeout
             period = max(period, settings.feature_timeout / WATCHDOG_TICKS_PER_TIMEOUT)
         self.timer = self.create_timer(period, self._on_timer)
+
+    def _on_clock_jump(self, jump) -> None:
+        """ROS time jumped back (a timer would wait for the old time to come again) or far forward: tick
+        at once (the session stops the arm and says why) and restart the timer in the new time."""
+        self.tick()
+        self._start_timer()
 
     def _on_timer(self) -> None:
         """The tick at rate_hz; with tick_on_features only while the features are missing or stale."""

@@ -166,9 +166,9 @@ class ServoSession:
         problem = self._model_problem(tool, joint_names)
         if self.enabled and self.robot is not None:
             self.pending_model = None if problem else tool
-            change = problem or 'a different model'
+            change, then = (problem, '') if problem else ('a different model', '; disable to adopt it')
             self.model_fault = (f'robot_description changed while enabled ({change}): the model the arm '
-                                'was enabled with stays in use' + ('; disable to adopt the new one' if not problem else ''))
+                                f'was enabled with stays in use{then}')
             return self.model_fault
         if problem:
             return problem

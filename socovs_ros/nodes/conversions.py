@@ -17,6 +17,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.clock import CLOCK_SKEW_S
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform
 from socovs_ros.vision.camera_info import camera_from_calibration
@@ -28,8 +29,6 @@ RECORD_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: robot_state_publisher's robot_description: reliable, transient-local (latched).
 DESCRIPTION_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: A stamp further than this ahead of the receiver's clock is rejected (same-machine clocks).
-MAX_FUTURE_STAMP_S = 0.05
 
 
 class MalformedMessage(ValueError):
@@ -75,7 +74,7 @@ def check_stamp(stamp: Time, now_s: float, max_age_s: float) -> float:
     t = stamp_to_seconds(stamp)
     if t == 0.0:
         raise MalformedMessage('header stamp is zero')
-    if t > now_s + MAX_FUTURE_STAMP_S:
+    if t > now_s + CLOCK_SKEW_S:
         raise MalformedMessage(f'header stamp {t - now_s:.3f} s in the future')
     if now_s - t > max_age_s:
         raise MalformedMessage(f'header stamp {now_s - t:.3f} s old (limit {max_age_s:.3f} s)')

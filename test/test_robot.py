@@ -89,6 +89,37 @@ def test_jacobian_matches_finite_differences_of_the_forward_kinematics(robot):
         assert np.abs(J - finite_difference_jacobian(robot, q)).max() < 1e-8
 
 
+@pytest.mark.parametrize('urdf, tip', [(A255, 'tool0'), (UR5E, 'tool0'), (PRISMATIC_URDF, 'tip')],
+                         ids=['a255', 'ur5e', 'prismatic'])
+def test_forward_kinematics_and_jacobian_match_pinocchio(urdf, tip):
+    """An independent implementation: pinocchio's frame placement and LOCAL frame Jacobian ([v; ω] of
+    the tool in the tool frame, our convention), with the hand-eye as an extra frame on the tip."""
+    import pinocchio
+    base = 'base' if tip == 'tip' else 'base_link'
+    robot = RobotModel.from_urdf(urdf, base, tip).with_tool(HAND_EYE)
+    if isinstance(urdf, str):   # urdfdom wants an effort; a continuous joint is (cos, sin) in pinocchio's q
+        model = pinocchio.buildModelFromXML(urdf.replace('<limit ', '<limit effort="1" ').replace(
+            'type="continuous"', 'type="revolute"')
+            .replace('velocity="2"', 'lower="-4" upper="4" velocity="2"'))
+    else:
+        model = pinocchio.buildModelFromUrdf(str(urdf))
+    parent = model.frames[model.getFrameId(tip)]
+    camera = model.addFrame(pinocchio.Frame('camera', parent.parentJoint, model.getFrameId(tip),
+                                            parent.placement * pinocchio.SE3(HAND_EYE),
+                                            pinocchio.FrameType.OP_FRAME))
+    data = model.createData()
+    order = [model.joints[model.getJointId(name)].idx_q for name in robot.joint_names]
+    assert sorted(order) == list(range(model.nq)) and model.nq == robot.n
+    for q in random_configurations(robot, 200, seed=4):
+        q_pin = np.empty(model.nq)
+        q_pin[order] = q
+        pinocchio.framesForwardKinematics(model, data, q_pin)
+        J_pin = pinocchio.computeFrameJacobian(model, data, q_pin, camera, pinocchio.LOCAL)
+        T, J = robot.camera_jacobian(q)
+        assert np.abs(T - data.oMf[camera].homogeneous).max() < 1e-14
+        assert np.abs(J - J_pin[:, order]).max() < 1e-14
+
+
 def test_ur5e_urdf_matches_the_published_dh_closed_form():
     robot = RobotModel.from_urdf(UR5E, 'base_link', 'tool0')
     assert robot.joint_names[0] == 'shoulder_pan_joint' and robot.n == 6

@@ -4,8 +4,8 @@ Pure numpy and the standard library (xml.etree for URDF): the core never imports
 sequence of joints, each a fixed transform followed by a motion about (revolute) or along (prismatic)
 the joint's local z axis: every URDF axis is rotated onto z once, at load time, the rotation folded
 into the neighbouring fixed transforms, so a tick only computes cos/sin of each joint and composes
-3x4 transforms in plain float arithmetic, traced once per model into straight-line code with the
-fixed transforms' constants folded in (see `RobotModel._compile`).
+3x4 transforms in plain float arithmetic (`_kinematics`: for 3x4 matrices, Python floats are about
+twice as fast as numpy's per-call overhead allows).
 
 Frames: `forward(q)` is T_base_tool, the tool being the tip link composed with `tool` (the hand-eye
 transform T_tip_camera of `with_tool`). The Jacobian maps q̇ to the tool twist [v, ω] expressed in
@@ -72,11 +72,12 @@ class RobotModel:
         self.lower = np.array([j.lower for j in joints])
         self.upper = np.array([j.upper for j in joints])
         self.velocity = np.array([j.velocity for j in joints])
-        # per tick: the limits as float lists, the 3x4 fixed transforms as flat tuples, which joints turn
+        # per tick: the limits as float lists; the 3x4 fixed transforms as flat tuples, tool end first,
+        # each with whether its joint turns (see _kinematics)
         self._limits = (self.lower.tolist(), self.upper.tolist(), self.velocity.tolist())
-        self._fixed = [tuple(T[:3, :4].ravel().tolist()) for T in self.origins]
-        self._revolute = [j.kind == 'revolute' for j in joints]
-        self._kinematics = self._compile()
+        fixed = [tuple(T[:3, :4].ravel().tolist()) for T in self.origins]
+        self._tool = fixed[-1]
+        self._steps = tuple(zip(reversed(fixed[:-1]), [j.kind == 'revolute' for j in reversed(joints)]))
 
     @property
     def n(self) -> int:
@@ -93,31 +94,14 @@ class RobotModel:
         return self.camera_jacobian(q, jacobian=False)[0]
 
     def camera_jacobian(self, q, jacobian: bool = True, pose: bool = True):
-        """(T_base_tool 4x4, J 6xn): [v; ω] of the tool in the tool frame = J q̇ (None where not asked).
-
-        Runs this chain's straight-line code (see `_compile`): plain float arithmetic with the fixed
-        transforms' constants folded in.
-        """
-        values = self._kinematics(*_joint_vector(q, self.n))
-        T = np.array(values[:12] + (0.0, 0.0, 0.0, 1.0)).reshape(4, 4) if pose else None
+        """(T_base_tool 4x4, J 6xn): [v; ω] of the tool in the tool frame = J q̇ (None where not asked)."""
+        values, columns = _kinematics(_joint_vector(q, self.n), self._tool, self._steps)
+        T = np.array(values + (0.0, 0.0, 0.0, 1.0)).reshape(4, 4) if pose else None
         if not jacobian:
             return T, None
-        return T, np.fromiter(values[12:], float, 6 * self.n).reshape(self.n, 6).T
+        columns.reverse()
+        return T, np.array(columns).reshape(self.n, 6).T
 
-    def _compile(self):
-        """This chain's FK + Jacobian as one generated function of q_0..q_{n-1} returning a flat tuple
-        (the 3x4 T_base_tool row by row, then J column by column).
-
-        `_chain_arithmetic` is run once on traced symbols (`_Trace`): every operation with a constant
-        0 or ±1 of the fixed transforms (most of them: URDF origins are mostly axis-aligned) is folded
-        away and the rest is written out as straight-line code, about twice as fast as the loop.
-        """
-        trace = _Trace()
-        q = [trace.input(f'q{i}') for i in range(self.n)]
-        a, columns = _chain_arithmetic(q, self._fixed, self._revolute, trace.cos, trace.sin)
-        return trace.function(list(a) + columns)
-
-    # ---------------------------------------------------------------------------------- builders
     # ---------------------------------------------------------------------------------- builders
     @classmethod
     def from_urdf(cls, source, base_link: str, tip_link: str) -> 'RobotModel':
@@ -205,113 +189,36 @@ def joint_margins(robot: RobotModel, q) -> np.ndarray:
     return np.minimum(q - robot.lower, robot.upper - q)
 
 
-def _chain_arithmetic(q, fixed, revolute, cos, sin):
-    """(3x4 T_base_tool as a flat tuple, J column by column as a flat list) in the arithmetic of q.
+def _kinematics(q: list, tool: tuple, steps: tuple):
+    """(3x4 T_base_tool as a flat row-major tuple, the Jacobian's entries as a list, in reverse).
 
-    The frame of joint i after its fixed transform is composed once; its z axis z_i and origin p_i
-    (base frame) give the geometric Jacobian columns [z_i x (p - p_i); z_i] (revolute) or [z_i; 0]
-    (prismatic), re-expressed in the tool frame by Rᵀ.
+    S, the tool in the frame of joint i after its motion, is composed from the tool end: S ← F_i M_i(q_i) S
+    (F_i the fixed transform before joint i, M_i(q_i) = Rz(q_i) or Tz(q_i)), and ends as T_base_tool.
+    Before joint i's step, S = [R p] gives its column of the tool-frame Jacobian directly: turning about
+    z moves the tool origin by z × p, so v = Rᵀ (z × p) = R[1] p_x - R[0] p_y, ω = Rᵀ z = R[2];
+    sliding along z, v = R[2], ω = 0. Each column is appended reversed (ω_z ... v_x), so the whole
+    list reversed is J column by column.
     """
-    a = fixed[0]
-    axes, origins = [], []
-    for i, qi in enumerate(q):
-        if i:
-            a = _compose(a, fixed[i])
-        a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23 = a
-        axes.append((a02, a12, a22))
-        if revolute[i]:
-            c, s = cos(qi), sin(qi)
-            origins.append((a03, a13, a23))
-            a = (a00 * c + a01 * s, a01 * c - a00 * s, a02, a03,
-                 a10 * c + a11 * s, a11 * c - a10 * s, a12, a13,
-                 a20 * c + a21 * s, a21 * c - a20 * s, a22, a23)
-        else:
-            origins.append(None)
-            a = (a00, a01, a02, a03 + a02 * qi, a10, a11, a12, a13 + a12 * qi,
-                 a20, a21, a22, a23 + a22 * qi)
-    a = _compose(a, fixed[-1])
-    r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz = a
+    s00, s01, s02, s03, s10, s11, s12, s13, s20, s21, s22, s23 = tool
     columns = []
-    for (zx, zy, zz), origin in zip(axes, origins):
-        if origin is None:
-            vx, vy, vz, wx, wy, wz = zx, zy, zz, 0.0, 0.0, 0.0
+    for (f, revolute), qi in zip(steps, reversed(q)):
+        f00, f01, f02, f03, f10, f11, f12, f13, f20, f21, f22, f23 = f
+        if revolute:
+            columns += (s22, s21, s20, s12 * s03 - s02 * s13, s11 * s03 - s01 * s13, s10 * s03 - s00 * s13)
+            c, s = math.cos(qi), math.sin(qi)   # F Rz(q): its first two columns turn
+            f00, f01, f10, f11, f20, f21 = (c * f00 + s * f01, c * f01 - s * f00, c * f10 + s * f11,
+                                            c * f11 - s * f10, c * f20 + s * f21, c * f21 - s * f20)
         else:
-            dx, dy, dz = px - origin[0], py - origin[1], pz - origin[2]
-            vx, vy, vz = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
-            wx, wy, wz = zx, zy, zz
-        columns.extend((r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz,
-                        r02 * vx + r12 * vy + r22 * vz, r00 * wx + r10 * wy + r20 * wz,
-                        r01 * wx + r11 * wy + r21 * wz, r02 * wx + r12 * wy + r22 * wz))
-    return a, columns
-
-
-class _Trace:
-    """Records float arithmetic on symbols as straight-line code, folding constants (0, ±1, c op c)."""
-
-    def __init__(self):
-        self.lines, self.inputs, self.count = [], [], 0
-
-    def input(self, name: str) -> '_Symbol':
-        self.inputs.append(name)
-        return _Symbol(self, name)
-
-    def emit(self, expression: str) -> '_Symbol':
-        name = f't{self.count}'
-        self.count += 1
-        self.lines.append(f'    {name} = {expression}')
-        return _Symbol(self, name)
-
-    def cos(self, x) -> '_Symbol':
-        return self.emit(f'cos({x})')
-
-    def sin(self, x) -> '_Symbol':
-        return self.emit(f'sin({x})')
-
-    def function(self, outputs):
-        body = '\n'.join(self.lines)
-        values = ', '.join(repr(v) if isinstance(v, float) else str(v) for v in outputs)
-        source = f'def kinematics({", ".join(self.inputs)}):\n{body}\n    return ({values},)\n'
-        namespace = {'cos': math.cos, 'sin': math.sin}
-        exec(compile(source, '<robot kinematics>', 'exec'), namespace)   # noqa: S102 (our own source)
-        return namespace['kinematics']
-
-
-class _Symbol:
-    """A traced value; arithmetic with a plain float constant folds 0 and ±1 away."""
-
-    def __init__(self, trace: _Trace, name: str):
-        self.trace, self.name = trace, name
-
-    def __str__(self):
-        return self.name
-
-    def __mul__(self, other):
-        if isinstance(other, float):
-            if other == 0.0:
-                return 0.0
-            if other == 1.0:
-                return self
-            if other == -1.0:
-                return self.trace.emit(f'-{self}')
-            return self.trace.emit(f'{self} * {other!r}')
-        return self.trace.emit(f'{self} * {other}')
-
-    __rmul__ = __mul__
-
-    def __add__(self, other):
-        if isinstance(other, float):
-            return self if other == 0.0 else self.trace.emit(f'{self} + {other!r}')
-        return self.trace.emit(f'{self} + {other}')
-
-    __radd__ = __add__
-
-    def __sub__(self, other):
-        if isinstance(other, float):
-            return self if other == 0.0 else self.trace.emit(f'{self} - {other!r}')
-        return self.trace.emit(f'{self} - {other}')
-
-    def __rsub__(self, other):
-        return self.trace.emit(f'-{self}') if other == 0.0 else self.trace.emit(f'{other!r} - {self}')
+            columns += (0.0, 0.0, 0.0, s22, s21, s20)
+            f03, f13, f23 = f03 + f02 * qi, f13 + f12 * qi, f23 + f22 * qi   # F Tz(q)
+        s00, s01, s02, s03, s10, s11, s12, s13, s20, s21, s22, s23 = (
+            f00 * s00 + f01 * s10 + f02 * s20, f00 * s01 + f01 * s11 + f02 * s21,
+            f00 * s02 + f01 * s12 + f02 * s22, f00 * s03 + f01 * s13 + f02 * s23 + f03,
+            f10 * s00 + f11 * s10 + f12 * s20, f10 * s01 + f11 * s11 + f12 * s21,
+            f10 * s02 + f11 * s12 + f12 * s22, f10 * s03 + f11 * s13 + f12 * s23 + f13,
+            f20 * s00 + f21 * s10 + f22 * s20, f20 * s01 + f21 * s11 + f22 * s21,
+            f20 * s02 + f21 * s12 + f22 * s22, f20 * s03 + f21 * s13 + f22 * s23 + f23)
+    return (s00, s01, s02, s03, s10, s11, s12, s13, s20, s21, s22, s23), columns
 
 
 # ------------------------------------------------------------------------------------------- URDF
@@ -432,18 +339,6 @@ def _rotation_onto_z(axis: np.ndarray) -> np.ndarray:
 
 
 # -------------------------------------------------------------------------------------- helpers
-def _compose(a: tuple, b: tuple) -> tuple:
-    """Product of two 3x4 rigid transforms given as flat row-major tuples."""
-    a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23 = a
-    b00, b01, b02, b03, b10, b11, b12, b13, b20, b21, b22, b23 = b
-    return (a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21,
-            a00 * b02 + a01 * b12 + a02 * b22, a00 * b03 + a01 * b13 + a02 * b23 + a03,
-            a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21,
-            a10 * b02 + a11 * b12 + a12 * b22, a10 * b03 + a11 * b13 + a12 * b23 + a13,
-            a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21,
-            a20 * b02 + a21 * b12 + a22 * b22, a20 * b03 + a21 * b13 + a22 * b23 + a23)
-
-
 def _joint_vector(q, n: int) -> list:
     if isinstance(q, np.ndarray) and q.ndim == 1:
         values = q.tolist()

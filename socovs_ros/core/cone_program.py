@@ -1,0 +1,495 @@
+"""The SOCO cone program of every variant (eqs. 3.16-3.23), built from one table of row functions.
+
+One tick solves, for x (the twist is v = T x) and the epigraph scalars τ_c, τ_s, with d = Δt T x:
+
+    min  α τ_c + τ_s                                  (3.16)  `objective`
+    ‖[e_c + G d ; w (e_s + L d)]‖ ≤ λ σ               (3.17)-(3.19)  `error_reduction`
+    ‖A_{e_c} G d‖ ≤ τ_c,  ‖A_{e_s} L d‖ ≤ τ_s         (3.20) `pose_line`, (3.21) `image_line`
+    s_lo ≤ s + L d ≤ s_hi                             (3.22)  `visibility`
+    v_lo ≤ T x ≤ v_hi                                 (3.23)  `velocity_box`; joint space: `joint_box`
+
+The next-state variables e(t_{k+1}) of (3.18)-(3.19) are substituted out; A_u = I - uuᵀ/uᵀu (I for
+u ≈ 0). The variants, fixed per program by a `Structure`:
+- camera space: x the free twist axes, T = I[:, free]; joint space: x = q̇, T = J(q) of the tick;
+- `rate` (the fastest feasible decrease): a variable ρ with 0 ≤ ρ ≤ 1 - λ (`rate_bound`); on a
+  `reduced` tick λ + ρ replaces λ in (3.17) and the objective is ρ + ε(α τ_c + τ_s);
+- `robust` (core.robust_soco): L is the centre L̂ of an interval hull L̂ ± R and D the displacement
+  of the commands still pending. (3.17) gets + w t_r with ‖R y_e‖ ≤ t_r (`interaction_error`) and
+  y_e ≥ |d| (`error_displacement`, only when `delayed`; else y_e is y); (3.22) gets + R y with
+  y ≥ |D + d| (`displacement`) and its bounds shrink by the pixel noise; the displacement is D + d.
+
+Every right-hand side is over σ = ‖[e_c; w e_s]‖ (the program is homogeneous; the caller multiplies
+x back by σ), and the σ-scaled bounds are capped where (3.17) already implies them (core.soco's
+VISIBILITY_CAP, VELOCITY_CAP). Each second-order cone is QR-compressed: for the distance to the line
+through u, ‖A_u M x‖ = ‖R[1:, 1:] x‖ with [u M] = Q R (LAPACK dgeqrf in place, on Fortran work buffers).
+
+How it is built: a row function `f(structure, columns) -> Rows | None` returns one block of rows, its
+cone, the variables it touches with the shape of the entries it may set there (`Term`: the sparsity
+pattern, derived from the structure alone: dense, upper triangular, identity, T's own pattern), and
+`fill(A, b, tick)`, which writes the block's rows of a dense staging A (Fortran order) and of b for one
+tick. `ConeProgram` lays the blocks of ROWS out in order, derives the CSC pattern from their terms
+(entries of A outside it, e.g. LAPACK's Householder vectors under an R factor, are never read), and
+per tick gathers A's values through that pattern into a persistent Clarabel solver (`update`); one
+solve path: a tick the persistent solver does not solve is retried once on a fresh one, then
+'infeasible' or 'solver_failed' (ControlFailure).
+
+To add a constraint (issue #15: visibility along the whole motion, joint acceleration limits, a
+twist-acceleration box): write one row function here, with its equation in a one-line docstring,
+returning None when the structure does not use it, and append it to ROWS; a new variable is one
+line in `columns`, a new per-tick input one field of `Tick`. Nothing else changes.
+"""
+import math
+from dataclasses import dataclass
+from typing import Callable, List, Optional, Tuple
+
+import clarabel
+import numpy as np
+from scipy import sparse
+from scipy.linalg.lapack import dgeqrf
+
+from socovs_ros.core.controllers import ControlFailure
+
+#: Clarabel's feasibility and duality-gap tolerances (see clarabel_settings).
+TOLERANCE = 1e-7
+GAP_TOLERANCE = 1e-6
+#: Caps of the σ-scaled box bounds, times 1/w (visibility) and 1/Δt (velocity): twice what (3.17) implies.
+VISIBILITY_CAP = 4.0
+VELOCITY_CAP = 4.0 * math.sqrt(3.0)
+
+_INFEASIBLE = {clarabel.SolverStatus.PrimalInfeasible, clarabel.SolverStatus.AlmostPrimalInfeasible}
+SOC, NONNEGATIVE = 'soc', 'nn'
+
+
+def clarabel_settings() -> clarabel.DefaultSettings:
+    """Settings of every SOCO solve: quiet, presolve off (needed for in-place updates), equilibration
+    and iterative refinement on (Clarabel fails on this problem without them), feasibility tolerance
+    TOLERANCE, duality gap GAP_TOLERANCE (the optimum is degenerate, so a tighter gap only moves the
+    twist within the near-optimal set; docs/soco_solver.md has the measurements)."""
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.presolve_enable = False
+    settings.equilibrate_enable = True
+    settings.iterative_refinement_enable = True
+    settings.tol_feas = TOLERANCE
+    settings.tol_gap_abs = settings.tol_gap_rel = GAP_TOLERANCE
+    settings.max_iter = 100
+    return settings
+
+
+@dataclass(frozen=True)
+class Structure:
+    """What shapes the program (a new one is built when it changes); everything else is per tick.
+
+    free: camera space, the selected twist axes (T = I[:, free]); None: joint space (T = J(q) per tick,
+    m joints). twist_rows: the twist axes with a finite velocity box (3.23). joint_box: the joint box
+    of the tick on x (joint space's (3.23)). rate_epsilon: ε of the reduced objective.
+    """
+
+    n_points: int
+    m: int
+    free: Optional[Tuple[int, ...]] = None
+    image_bounds: Optional[Tuple[float, float, float, float]] = None
+    twist_rows: Tuple[int, ...] = ()
+    joint_box: bool = False
+    rate: bool = False
+    robust: bool = False
+    delayed: bool = False
+    rate_epsilon: float = 1.0
+
+    def t_pattern(self) -> np.ndarray:
+        """Which entries of T (6 x m) can be nonzero."""
+        if self.free is None:
+            return np.ones((6, self.m), dtype=bool)
+        return np.eye(6, dtype=bool)[:, list(self.free)]
+
+
+class Tick:
+    """One tick's data. e_c (6,), e_s (2n,) px, G = G_c (6x6), L (2n x 6) px (robust: L̂), s (2n,) px,
+    σ, degenerate = (‖e_c‖ ≈ 0, ‖e_s‖ ≈ 0), Δt, λ, w, α; T (6 x m, joint space); robust: R (2n x 6),
+    D (6,), noise_px; joint space: x_bounds = [upper; -lower] of q̇ and x_cap their cap over σ;
+    twist_bounds = [hi; -lo] of the twist_rows; reduced: ρ enters (3.17) (a `rate` program)."""
+
+    __slots__ = ('e_c', 'e_s', 'G', 'L', 's', 'sigma', 'degenerate', 'dt', 'lam', 'w', 'alpha', 'T', 'R',
+                 'D', 'noise_px', 'x_bounds', 'x_cap', 'twist_bounds', 'reduced', 'GH', 'LH', 'H', 'relaxed')
+
+    def __init__(self, e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha, T=None, R=None, D=None,
+                 noise_px=0.0, x_bounds=None, x_cap=None, twist_bounds=None, reduced=False):
+        self.e_c, self.e_s, self.G, self.L, self.s, self.sigma = e_c, e_s, G, L, s, sigma
+        self.degenerate, self.dt, self.lam, self.w, self.alpha, self.T = degenerate, dt, lam, w, alpha, T
+        self.R, self.D, self.noise_px, self.x_bounds, self.x_cap = R, D, noise_px, x_bounds, x_cap
+        self.twist_bounds, self.reduced = twist_bounds, reduced
+
+
+@dataclass
+class Term:
+    """The entries a block may set in one variable's columns: rows first..first+len(mask) of the
+    block, mask (rows x the variable's width) the pattern."""
+
+    variable: str
+    first: int
+    mask: np.ndarray
+
+
+@dataclass
+class Rows:
+    """One block of rows: its cone, size, pattern, per-tick fill(A, b, tick) on its rows' views, and the
+    entries that never change, constant(A) (written once)."""
+
+    name: str
+    cone: str
+    size: int
+    terms: List[Term]
+    fill: Callable
+    constant: Optional[Callable] = None
+
+
+def columns(s: Structure) -> dict:
+    """The variables' column slices: x, τ_c, τ_s [, ρ] [, y (6), t_r [, y_e (6)]] (y_e is y undelayed)."""
+    widths = [('x', s.m), ('tau_c', 1), ('tau_s', 1)] + [('rho', 1)] * s.rate
+    if s.robust:
+        widths += [('y', 6), ('t_r', 1)] + [('y_e', 6)] * s.delayed
+    start, out = 0, {}
+    for name, width in widths:
+        out[name] = slice(start, start + width)
+        start += width
+    if s.robust and not s.delayed:
+        out['y_e'] = out['y']
+    return out
+
+
+def _one(value: float = 1.0) -> np.ndarray:
+    """The pattern of one entry."""
+    return np.full((1, 1), value != 0.0)
+
+
+def _r_rows(M: np.ndarray, out: np.ndarray) -> None:
+    """The first len(out) rows of R in M = Q R into out, M factorised in place (a Fortran work buffer);
+    rows R lacks are 0. Only the upper triangle of out is meaningful (the pattern reads nothing else)."""
+    dgeqrf(M, overwrite_a=True)
+    k = min(len(out), M.shape[0])
+    out[:k] = M[:k]
+    out[k:] = 0.0
+
+
+def error_reduction(s: Structure, c: dict) -> Rows:
+    """(3.17)-(3.19): ‖[e_c + G d; w (e_s + L d)]‖ (+ w t_r robust) ≤ (λ [+ ρ]) σ, i.e. ‖R1 [1/σ; x]‖ with
+    [E  J] = Q1 R1, E = [e_c; w e_s], J = [G; w L] Δt T."""
+    k2, m = 2 * s.n_points, s.m
+    r1 = min(m + 1, 6 + k2)
+    work = np.zeros((6 + k2, m + 1), order='F')
+    x = c['x']
+    terms = [Term('x', 1, np.triu(np.ones((r1, m), dtype=bool), -1))]
+    terms += [Term('rho', 0, _one())] * s.rate + [Term('t_r', 0, _one())] * s.robust
+
+    def fill(A, b, t):
+        work[:6, 0], work[6:, 0] = t.e_c, t.e_s
+        work[6:, 0] *= t.w
+        work[:6, 1:] = t.GH
+        np.multiply(t.LH, t.w, out=work[6:, 1:])
+        dgeqrf(work, overwrite_a=True)
+        A[1:, x] = work[:r1, 1:]
+        b[0], b[1] = t.lam, -work[0, 0] / t.sigma
+        if s.rate:
+            A[0, c['rho']] = -1.0 if t.reduced else 0.0
+        if s.robust:
+            A[0, c['t_r']] = t.w
+    return Rows('error_reduction', SOC, 1 + r1, terms, fill)
+
+
+def _line_distance(name: str, c: dict, tau: str, rows: int, m: int, error: str, matrix: str,
+                   degenerate: int) -> Rows:
+    """‖A_u M x‖ ≤ τ as the cone [τ; R[1:, 1:] x], [u M] = Q R (R of M itself when u ≈ 0: A_u = I)."""
+    r, x, c_tau = min(rows, m), c['x'], c[tau]
+    work = np.zeros((rows, m + 1), order='F')
+    terms = [Term(tau, 0, _one(-1.0)), Term('x', 1, np.triu(np.ones((r, m), dtype=bool)))]
+
+    def fill(A, b, t):
+        work[:, 1:] = getattr(t, matrix)
+        if t.degenerate[degenerate]:
+            _r_rows(work[:, 1:], A[1:, x])
+        else:
+            work[:, 0] = getattr(t, error)
+            dgeqrf(work, overwrite_a=True)
+            k = min(r, rows - 1)
+            A[1:1 + k, x] = work[1:1 + k, 1:]
+            A[1 + k:, x] = 0.0
+    return Rows(name, SOC, 1 + r, terms, fill, _epigraph(c_tau))
+
+
+def _epigraph(column: slice):
+    """constant(A): the -1 of an epigraph variable in row 0 of its cone (b - A x = τ)."""
+    def constant(A):
+        A[0, column] = -1.0
+    return constant
+
+
+def pose_line(s: Structure, c: dict) -> Rows:
+    """(3.20): ‖A_{e_c} G d‖ ≤ τ_c, the camera's distance to its straight line."""
+    return _line_distance('pose_line', c, 'tau_c', 6, s.m, 'e_c', 'GH', 0)
+
+
+def image_line(s: Structure, c: dict) -> Rows:
+    """(3.21): ‖A_{e_s} L d‖ ≤ τ_s, the features' distance to their straight lines."""
+    return _line_distance('image_line', c, 'tau_s', 2 * s.n_points, s.m, 'e_s', 'LH', 1)
+
+
+def interaction_error(s: Structure, c: dict) -> Optional[Rows]:
+    """(3.17) robust: ‖R y_e‖ ≤ t_r, the worst error of L̂ d over the hull (‖(L - L̂) d‖ ≤ ‖R |d|‖)."""
+    if not s.robust:
+        return None
+    r4 = min(2 * s.n_points, 6)
+    work = np.zeros((2 * s.n_points, 6), order='F')
+    y_e = c['y_e']
+
+    def fill(A, b, t):
+        work[...] = t.R
+        _r_rows(work, A[1:, y_e])
+    return Rows('interaction_error', SOC, 1 + r4,
+                [Term('t_r', 0, _one(-1.0)), Term('y_e', 1, np.triu(np.ones((r4, 6), dtype=bool)))], fill,
+                _epigraph(c['t_r']))
+
+
+def _abs_bound(name: str, s: Structure, c: dict, bound: str, pending: bool) -> Rows:
+    """±(D/σ + d) ≤ y (pending) or ±d ≤ y_e: the 12 rows of an ℓ1 bound on the displacement."""
+    x, y, eye = c['x'], c[bound], np.eye(6, dtype=bool)
+    pattern = s.t_pattern()
+    terms = [Term('x', 0, pattern), Term('x', 6, pattern), Term(bound, 0, eye), Term(bound, 6, eye)]
+
+    def fill(A, b, t):
+        A[:6, x] = t.H
+        np.negative(t.H, out=A[6:, x])
+        if pending:
+            np.multiply(t.D, -1.0 / t.sigma, out=b[:6])
+            np.negative(b[:6], out=b[6:])
+
+    def constant(A):
+        A[:6, y] = A[6:, y] = -np.eye(6)
+    return Rows(name, NONNEGATIVE, 12, terms, fill, constant)
+
+
+def displacement(s: Structure, c: dict) -> Optional[Rows]:
+    """(3.22) robust: y ≥ |D/σ + d|, so that L_true (D + d) ≤ L̂ (D + d) + R y row by row."""
+    return _abs_bound('displacement', s, c, 'y', True) if s.robust else None
+
+
+def error_displacement(s: Structure, c: dict) -> Optional[Rows]:
+    """(3.17) robust with latency: y_e ≥ |d| (this command's displacement only)."""
+    return _abs_bound('error_displacement', s, c, 'y_e', False) if s.robust and s.delayed else None
+
+
+def visibility(s: Structure, c: dict) -> Optional[Rows]:
+    """(3.22): s_lo + ν ≤ s + L (D + d) ∓ R y ≤ s_hi - ν (nominal: ν = 0, D = 0, no R y); a coordinate
+    already outside has that bound relaxed to where it is (it may not move further out)."""
+    if s.image_bounds is None:
+        return None
+    k2, x = 2 * s.n_points, c['x']
+    u_min, v_min, u_max, v_max = (float(v) for v in s.image_bounds)
+    s_lo, s_hi = np.tile([u_min, v_min], s.n_points), np.tile([u_max, v_max], s.n_points)
+    dense = np.ones((k2, s.m), dtype=bool)
+    terms = [Term('x', 0, dense), Term('x', k2, dense)]
+    if s.robust:
+        terms += [Term('y', 0, np.ones((k2, 6), dtype=bool)), Term('y', k2, np.ones((k2, 6), dtype=bool))]
+
+    def fill(A, b, t):
+        A[:k2, x] = t.LH
+        np.negative(t.LH, out=A[k2:, x])
+        hi, lo = b[:k2], b[k2:]
+        np.subtract(s_hi, t.s, out=hi)
+        np.subtract(t.s, s_lo, out=lo)
+        cap = VISIBILITY_CAP / t.w
+        if s.robust:
+            A[:k2, c['y']] = A[k2:, c['y']] = t.R
+            LD = t.L @ t.D
+            hi -= t.noise_px + LD
+            lo += LD - t.noise_px
+            cap = cap + (np.abs(t.L) + t.R) @ np.abs(t.D) / t.sigma
+        np.multiply(b, 1.0 / t.sigma, out=b)
+        t.relaxed = int(np.count_nonzero(b < 0.0)) if s.robust else 0
+        np.maximum(b, 0.0, out=b)
+        np.minimum(hi, cap, out=hi)
+        np.minimum(lo, cap, out=lo)
+    return Rows('visibility', NONNEGATIVE, 2 * k2, terms, fill)
+
+
+def velocity_box(s: Structure, c: dict) -> Optional[Rows]:
+    """(3.23): v_lo ≤ T x ≤ v_hi on the twist axes with a finite limit."""
+    rows = list(s.twist_rows)
+    if not rows:
+        return None
+    nt, x = len(rows), c['x']
+    pattern = s.t_pattern()[rows]
+    terms = [Term('x', 0, pattern), Term('x', nt, pattern)]
+    selection = None if s.free is None else np.eye(6)[rows][:, list(s.free)]
+
+    def fill(A, b, t):
+        if selection is None:
+            np.take(t.T, rows, axis=0, out=A[:nt, x])
+            np.negative(A[:nt, x], out=A[nt:, x])
+        np.multiply(t.twist_bounds, 1.0 / t.sigma, out=b)
+        np.minimum(b, VELOCITY_CAP / t.dt, out=b)
+
+    def constant(A):
+        if selection is not None:
+            A[:nt, x], A[nt:, x] = selection, -selection
+    return Rows('velocity_box', NONNEGATIVE, 2 * nt, terms, fill, constant)
+
+
+def joint_box(s: Structure, c: dict) -> Optional[Rows]:
+    """(3.23) in joint space: lower ≤ q̇ ≤ upper, the tick's joint box (speed and position limits)."""
+    if not s.joint_box:
+        return None
+    m, x, eye = s.m, c['x'], np.eye(s.m, dtype=bool)
+
+    def fill(A, b, t):
+        np.multiply(t.x_bounds, 1.0 / t.sigma, out=b)
+        np.minimum(b, t.x_cap, out=b)
+
+    def constant(A):
+        A[:m, x], A[m:, x] = np.eye(m), -np.eye(m)
+    return Rows('joint_box', NONNEGATIVE, 2 * m, [Term('x', 0, eye), Term('x', m, eye)], fill, constant)
+
+
+def rate_bound(s: Structure, c: dict) -> Optional[Rows]:
+    """0 ≤ ρ ≤ 1 - λ: the reduced rate λ + ρ of the fastest feasible decrease is at most 1."""
+    if not s.rate:
+        return None
+
+    def fill(A, b, t):
+        b[1] = 1.0 - t.lam
+
+    def constant(A):
+        A[0, c['rho']], A[1, c['rho']] = -1.0, 1.0
+    return Rows('rate_bound', NONNEGATIVE, 2, [Term('rho', 0, _one()), Term('rho', 1, _one())], fill,
+                constant)
+
+
+#: The program's rows, in order (second-order cones first: Clarabel merges nothing, the order is ours).
+ROWS = (error_reduction, pose_line, image_line, interaction_error, displacement, error_displacement,
+        visibility, velocity_box, joint_box, rate_bound)
+
+
+def objective(s: Structure, c: dict, q: np.ndarray, t: Tick) -> None:
+    """(3.16): min α τ_c + τ_s; on a reduced tick ρ + ε (α τ_c + τ_s)."""
+    scale = s.rate_epsilon if t.reduced else 1.0
+    q[c['tau_c']], q[c['tau_s']] = scale * t.alpha, scale
+    if s.rate:
+        q[c['rho']] = 1.0 if t.reduced else 0.0
+
+
+class ConeProgram:
+    """The program of one Structure: rows laid out from ROWS, the pattern derived from their terms, and a
+    persistent Clarabel solver updated in place on it.
+
+    `solve(tick)` returns (x times σ as a list, iterations); the solution (`solution`: x of every
+    variable, the slacks s) stays for the caller; `rows[name]` is a block's row range; `fresh_solves`
+    counts solver set-ups (the first and every retry).
+    """
+
+    def __init__(self, structure: Structure, label: str = 'SOCO'):
+        s = self.structure = structure
+        self.label = label
+        c = self.columns = columns(s)
+        blocks = [rows for rows in (build(s, c) for build in ROWS) if rows is not None]
+        n_rows, n_cols = sum(rows.size for rows in blocks), max(part.stop for part in c.values())
+        self.A = np.zeros((n_rows, n_cols), order='F')
+        self.b, self.q = np.zeros(n_rows), np.zeros(n_cols)
+        pattern = np.zeros((n_rows, n_cols), dtype=bool)
+        self.rows, self.fills, self.cones, start = {}, [], [], 0
+        for rows in blocks:
+            for term in rows.terms:
+                first = start + term.first
+                pattern[first:first + len(term.mask), c[term.variable]] |= term.mask
+            view = (self.A[start:start + rows.size], self.b[start:start + rows.size])
+            if rows.constant is not None:
+                rows.constant(view[0])
+            self.fills.append((rows.fill,) + view)
+            self.rows[rows.name] = slice(start, start + rows.size)
+            if rows.cone == NONNEGATIVE and self.cones and isinstance(self.cones[-1], int):
+                self.cones[-1] += rows.size            # consecutive nonnegative blocks: one cone
+            else:
+                self.cones.append(rows.size if rows.cone == NONNEGATIVE
+                                  else clarabel.SecondOrderConeT(rows.size))
+            start += rows.size
+        self.cones = [clarabel.NonnegativeConeT(cone) if isinstance(cone, int) else cone
+                      for cone in self.cones]
+        self.index = np.flatnonzero(pattern.ravel(order='F'))      # CSC order: by column, then row
+        self.indices = (self.index % n_rows).astype(np.int64)
+        self.indptr = np.searchsorted(self.index // n_rows, np.arange(n_cols + 1)).astype(np.int64)
+        self.shape, self.data = (n_rows, n_cols), np.empty(len(self.index))
+        self._flat = self.A.ravel(order='F')
+        k2 = 2 * s.n_points
+        self.GH, self.LH = np.empty((6, s.m)), np.empty((k2, s.m))
+        self._selection = None if s.free is None else np.eye(6)[:, list(s.free)]
+        self.P = sparse.csc_matrix((n_cols, n_cols))
+        self.settings = clarabel_settings()
+        self.solver, self.solution, self.fresh_solves, self._objective = None, None, 0, None
+
+    def load(self, t: Tick) -> None:
+        """A's values, b and q of one tick, in the preallocated buffers."""
+        s = self.structure
+        if s.free is None:
+            np.matmul(t.G, t.T, out=self.GH)
+            np.matmul(t.L, t.T, out=self.LH)
+            self.GH *= t.dt
+            self.LH *= t.dt
+        elif s.m == 6:
+            np.multiply(t.G, t.dt, out=self.GH)
+            np.multiply(t.L, t.dt, out=self.LH)
+        else:
+            np.multiply(t.G[:, s.free], t.dt, out=self.GH)
+            np.multiply(t.L[:, s.free], t.dt, out=self.LH)
+        t.GH, t.LH = self.GH, self.LH
+        if s.robust:
+            t.H = (self._selection if t.T is None else t.T) * t.dt
+        for fill, A, b in self.fills:
+            fill(A, b, t)
+        objective(s, self.columns, self.q, t)
+        np.take(self._flat, self.index, out=self.data)
+
+    def solve(self, t: Tick):
+        """(x times σ as a list, iterations) of one tick; ControlFailure when Clarabel does not solve it."""
+        self.load(t)
+        try:
+            solution = self._persistent(t)
+            if solution.status != clarabel.SolverStatus.Solved:
+                solution = self._fresh()
+        except Exception as exc:  # whatever the binding raises, compute() must not
+            self.solver = None
+            raise ControlFailure('solver_failed', f'Clarabel raised {type(exc).__name__}: {exc}') from exc
+        status = solution.status
+        if status != clarabel.SolverStatus.Solved:
+            if status in _INFEASIBLE:
+                raise ControlFailure('infeasible',
+                                     f'{self.label} infeasible at λ={t.lam} (Clarabel: {status})')
+            raise ControlFailure('solver_failed', f'Clarabel did not solve the {self.label} tick: {status}')
+        self.solution = solution
+        sigma, m = t.sigma, self.structure.m
+        return [v * sigma for v in solution.x[:m]], solution.iterations
+
+    def value(self, variable: str) -> float:
+        """The last solution's value of a scalar variable (e.g. 'rho')."""
+        return self.solution.x[self.columns[variable].start]
+
+    def min_slack(self, *names: str) -> float:
+        """The smallest slack of the last solution over the named blocks (inf if none is present)."""
+        parts = [self.solution.s[self.rows[name]] for name in names if name in self.rows]
+        return min((min(part) for part in parts if len(part)), default=math.inf)
+
+    def _persistent(self, t: Tick):
+        if self.solver is None:
+            return self._fresh()
+        objective_key = (t.alpha, t.reduced)
+        if objective_key != self._objective:
+            self._objective = objective_key
+            self.solver.update(A=self.data.tolist(), b=self.b.tolist(), q=self.q.tolist())
+        else:   # lists cross into Clarabel ~2x faster than arrays
+            self.solver.update(A=self.data.tolist(), b=self.b.tolist())
+        return self.solver.solve()
+
+    def _fresh(self):
+        self.fresh_solves += 1
+        A = sparse.csc_matrix((self.data.copy(), self.indices, self.indptr), shape=self.shape)
+        self.solver = clarabel.DefaultSolver(self.P, self.q.copy(), A, self.b.copy(), self.cones,
+                                             self.settings)
+        self._objective = None
+        return self.solver.solve()

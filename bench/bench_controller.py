@@ -31,6 +31,7 @@ from socovs_ros.core.interaction import servo_interaction_matrix
 from socovs_ros.core.pose import (integrate_twist, points_in_frame, pose_error, pose_jacobian, pose_vector,
                                   transform_from_xyz_rpy_deg)
 from socovs_ros.core.servo import ControllerConfig, ServoGoal, ServoMeasurement
+from socovs_ros.core.cone_program import Tick
 from socovs_ros.core.soco import DEGENERATE_NORM
 
 CAMERA = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
@@ -306,14 +307,15 @@ def run():
 
 
 def tick_arguments(controller, goal, m):
-    """The arguments of SocoProblem.load / solve for a measurement, as SocoController._twist builds them."""
+    """The cone_program.Tick of a measurement, as SocoController._twist builds it."""
     config = controller.config
     e_c, e_s, G, L = tick_data(config, goal, m)
     w = controller.feature_weight
     norm2_c, norm2_s = float(e_c @ e_c), float(e_s @ e_s)
     degenerate = (norm2_c <= DEGENERATE_NORM ** 2, norm2_s <= DEGENERATE_NORM ** 2)
-    return (e_c, e_s, G, L, m.features_px.reshape(-1), math.sqrt(norm2_c + w * w * norm2_s), degenerate,
-            config.dt, config.error_reduction_rate, w, controller.alpha)
+    return Tick(e_c, e_s, G, L, m.features_px.reshape(-1), math.sqrt(norm2_c + w * w * norm2_s), degenerate,
+                config.dt, config.error_reduction_rate, w, controller.alpha,
+                twist_bounds=controller._camera_bounds)
 
 
 def cost_breakdown(repeats=300):
@@ -330,15 +332,15 @@ def cost_breakdown(repeats=300):
     m = ServoMeasurement(features, depths, T)
     controller.compute(m)
     problem, goal_P, P = controller._problem, pose_vector(goal.camera_pose), pose_vector(T)
-    args = tick_arguments(controller, goal, m)
-    L = args[3]
+    tick = tick_arguments(controller, goal, m)
+    L = tick.L
     parts = {
         'measurement checks': lambda: controller._check_measurement(m),
         'P and e_c (core.pose)': lambda: pose_error(pose_vector(T), goal_P),
         'G_c (core.pose.pose_jacobian)': lambda: pose_jacobian(P),
         'L (core.interaction)': lambda: servo_interaction_matrix(CAMERA, features, depths, goal.features_px,
                                                                  goal.depths_m),
-        'cone data (3 QRs, b, gather)': lambda: problem.load(*args),
+        'cone data (3 QRs, b, gather)': lambda: problem.load(tick),
         'Clarabel update()': problem.push,
         'Clarabel solve()': problem.solver.solve,
         'IBVS law': lambda: ibvs_law(config, goal, m),

@@ -1,8 +1,10 @@
 """The SOCO tick (eqs. 3.16-3.23) written in cvxpy as a typical user would: the benchmark's reference.
 
-The paper's 22-variable form (v, e_c(t_{k+1}), e_s(t_{k+1}), τ_c, τ_s), rebuilt every tick from the
-same inputs as socovs_ros.core.soco.SocoProblem.solve and solved by Clarabel through cvxpy. Benchmark
-only: it is both a speed reference and an independent check of the hand-built cone program.
+`soco_tick_cvxpy`: the paper's 22-variable form (v, e_c(t_{k+1}), e_s(t_{k+1}), τ_c, τ_s), rebuilt every
+tick from the same inputs as the controller's and solved by Clarabel through cvxpy: the speed reference of
+bench_controller.py. `program_cvxpy`: every variant of core.cone_program (joint space, the boxes, the
+fastest feasible decrease, robust), straight from the equations: the independent reference that
+test/test_cone_program.py checks the builder against.
 """
 import cvxpy as cp
 import numpy as np
@@ -48,3 +50,58 @@ def soco_tick_cvxpy(e_c, e_s, G, L, s, dt, lam, w, alpha, v_lower, v_upper, s_lo
     if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or v.value is None:
         raise RuntimeError(f'cvxpy/Clarabel: {problem.status}')
     return np.asarray(v.value, dtype=float), float(problem.value)
+
+
+def program_cvxpy(structure, tick):
+    """(status 'ok' / 'infeasible', x over σ, ρ or None, objective) of core.cone_program's program for a
+    Structure and Tick, written from the equations (no substitution tricks, no QR, no caps), over σ.
+
+    With `robust`: ‖E/σ + J x‖ + w t_r ≤ λ (+ ρ), ‖R y_e‖ ≤ t_r, y_e ≥ |d|, y ≥ |D/σ + d| and
+    L (D/σ + d) ± R y inside the noise-tightened, relaxed bounds. The test of the builder compares them.
+    """
+    s, t = structure, tick
+    m, sigma, dt = s.m, t.sigma, t.dt
+    T = t.T if s.free is None else np.eye(6)[:, list(s.free)]
+    x, tau_c, tau_s = cp.Variable(m), cp.Variable(), cp.Variable()
+    rho = cp.Variable() if s.rate else None
+    d = dt * (T @ x)
+    rate = t.lam + (rho if s.rate and t.reduced else 0.0)
+    ahead = cp.hstack([t.e_c / sigma + t.G @ d, t.w * (t.e_s / sigma + t.L @ d)])
+    constraints = [cp.norm(line_projector(t.e_c) @ (t.G @ d)) <= tau_c,                   # (3.20)
+                   cp.norm(line_projector(t.e_s) @ (t.L @ d)) <= tau_s]                   # (3.21)
+    if s.robust:
+        y, t_r = cp.Variable(6), cp.Variable()
+        y_e = cp.Variable(6) if s.delayed else y
+        delta = t.D / sigma + d
+        constraints += [cp.norm(ahead) + t.w * t_r <= rate, cp.norm(t.R @ y_e) <= t_r,   # (3.17) robust
+                        y >= delta, y >= -delta, y_e >= d, y_e >= -d]
+    else:
+        constraints.append(cp.norm(ahead) <= rate)                                        # (3.17)
+        delta = d
+    if s.image_bounds is not None:                                                        # (3.22)
+        s_lo, s_hi = s.image_limits()
+        hi, lo = s_hi - t.noise_px - t.s, t.s - t.noise_px - s_lo
+        shift = t.L @ t.D / sigma if s.robust else 0.0
+        worst = t.R @ y if s.robust else 0.0
+        # a coordinate already outside in the worst case may not move further out
+        constraints += [t.L @ delta + worst <= np.maximum(hi / sigma, shift),
+                        -(t.L @ delta) + worst <= np.maximum(lo / sigma, -shift)]
+    rows = list(s.twist_rows)
+    if rows:                                                                              # (3.23)
+        nt = len(rows)
+        constraints += [(T @ x)[rows] <= t.twist_bounds[:nt] / sigma,
+                        -(T @ x)[rows] <= t.twist_bounds[nt:] / sigma]
+    if s.joint_box:
+        constraints += [x <= t.x_bounds[:m] / sigma, -x <= t.x_bounds[m:] / sigma]
+    if s.rate:
+        constraints += [rho >= 0.0, rho <= 1.0 - t.lam]
+    lines = t.alpha * tau_c + tau_s
+    objective = rho + s.rate_epsilon * lines if s.rate and t.reduced else lines
+    problem = cp.Problem(cp.Minimize(objective), constraints)
+    problem.solve(solver=cp.CLARABEL)
+    if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+        return 'infeasible', None, None, None
+    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or x.value is None:
+        raise RuntimeError(f'cvxpy/Clarabel: {problem.status}')
+    return 'ok', np.asarray(x.value, dtype=float), None if rho is None else float(rho.value), \
+        float(problem.value)

@@ -1,23 +1,25 @@
-"""The one cone-program builder (core.cone_program) against the two it replaces, on recorded ticks.
+"""The one cone-program builder (core.cone_program) on recorded ticks of real closed loops.
 
-Every solve of the old programs (core.soco.SocoProblem, core.robust_soco.RobustSocoProblem) is recorded
-during real closed loops: the paper's cases, nominal and robust (noise, latency, velocity limits: the
-reduced-rate phase), and the A255 cases in joint space (the joint box, the camera velocity rows, the
-fastest feasible decrease of `rate_variable`). Each old program's sequence of ticks is then replayed on
-one new program (the same persistent-solver history), and the two must agree:
-- the same status on every tick;
-- nominal programs (camera and joint space, with and without rate_variable) are the same program: the
-  same x to 1e-8 relative, the same achieved rate;
-- robust programs differ in (3.20)'s form (QR-compressed here, a dense projector there), so they agree
-  to the solver's tolerances (feasibility 1e-7 on bounds up to VISIBILITY_CAP/w ~ 4e3, duality gap
-  1e-6): the same ρ to 2e-4, the same objective (3.16) to 5e-4 relative, and on reduced-rate ticks the
-  same ρ + ε(α τ_c + τ_s) to 2e-4.
+Every solve of a program is recorded during real runs: the paper's cases, nominal and robust (noise,
+latency, velocity limits: the reduced-rate phase), and the A255 cases in joint space (the joint box, the
+camera velocity rows, the fastest feasible decrease of `rate_variable`). On those ticks:
+- each row block is its equation: b - A z, with A from the derived pattern alone (what Clarabel gets),
+  equals the constraint written out here for random z (a term missing from the pattern would drop
+  entries);
+- the program gives the solution of an independent formulation (bench/soco_cvxpy.program_cvxpy: cvxpy
+  from the equations, without the substitution, the QR compression and the caps): the same status and
+  the same optimum.
+Before the two builders this one replaced (core.soco.SocoProblem, core.robust_soco.RobustSocoProblem)
+were deleted, commit 42372da replayed every solve of theirs in these runs on this builder: the same
+status on all 4,409 ticks, the same x to 6e-12 relative for the nominal programs (1.7e-9 with
+rate_variable), and for the robust ones ρ to 1.9e-5 and the objective to the solver's tolerance.
 """
 import numpy as np
 import pytest
+from scipy import sparse
 
-from socovs_ros.core import robust_soco, soco
-from socovs_ros.core.cone_program import ConeProgram, Structure, Tick
+from bench.soco_cvxpy import line_projector, program_cvxpy
+from socovs_ros.core.cone_program import VELOCITY_CAP, VISIBILITY_CAP, ConeProgram, Tick
 from socovs_ros.core.controllers import ControlFailure
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.tools.sim_cli import simulate
@@ -34,151 +36,157 @@ RUNS += [('case2_rot90_border', [MODEL % '', 'noise_px=1.0']),
          ('a255_exp3_rot60', [LIMITED % (0.01, 0.05), 'controller.lambda=0.95']),
          ('a255_border_rot90', ['controller.lambda=0.9'])]
 MAX_STEPS = 250
+#: recorded ticks checked per variant (structure kind, reduced, status), evenly spaced over the runs
+PER_VARIANT = 25
+FIELDS = ('e_c', 'e_s', 'G', 'L', 's', 'sigma', 'degenerate', 'dt', 'lam', 'w', 'alpha', 'T', 'R', 'D',
+          'noise_px', 'x_bounds', 'x_cap', 'twist_bounds', 'reduced')
 
 
 @pytest.fixture(scope='module')
-def records(monkeypatch_module):
-    """(program id, kind, constructor arguments, tick arguments, status, result, rate) of every solve."""
-    out = []
-    for cls, kind in ((soco.SocoProblem, 'nominal'), (robust_soco.RobustSocoProblem, 'robust')):
-        monkeypatch_module.setattr(cls, '__init__', _recording_init(cls.__init__, kind))
-        monkeypatch_module.setattr(cls, 'solve', _recording_solve(cls.solve, out))
-    for case, overrides in RUNS:
-        simulate(load_scenario(f'config/cases/{case}.yaml', overrides + [f'max_steps={MAX_STEPS}']))
+def ticks():
+    """{variant: [(structure, tick, status), ...]}: a few ticks of each variant the runs solved."""
+    recorded, solve = [], ConeProgram.solve
+
+    def recording(self, tick):
+        copy = Tick(*(_copy(getattr(tick, name)) for name in FIELDS[:-1]), reduced=tick.reduced)
+        try:
+            result = solve(self, tick)
+        except ControlFailure as exc:
+            recorded.append((self.structure, copy, exc.status))
+            raise
+        recorded.append((self.structure, copy, 'ok'))
+        return result
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(ConeProgram, 'solve', recording)
+        for case, overrides in RUNS:
+            simulate(load_scenario(f'config/cases/{case}.yaml', overrides + [f'max_steps={MAX_STEPS}']))
+    variants = {}
+    for structure, tick, status in recorded:
+        variants.setdefault(_variant(structure, tick, status), []).append((structure, tick, status))
+    return {key: [found[i] for i in np.linspace(0, len(found) - 1, min(PER_VARIANT, len(found)), dtype=int)]
+            for key, found in variants.items()}
+
+
+def _copy(value):
+    return value.copy() if isinstance(value, np.ndarray) else value
+
+
+def _variant(structure, tick, status):
+    space = 'joint' if structure.free is None else 'camera'
+    kind = 'robust' if structure.robust else 'rate' if structure.rate else 'nominal'
+    boxes = 'boxed' if structure.joint_box or structure.twist_rows else ''
+    delayed, reduced = 'delayed' if structure.delayed else '', 'reduced' if tick.reduced else ''
+    return space, kind, boxes, delayed, reduced, status
+
+
+def test_the_runs_exercise_every_variant(ticks):
+    variants = set(ticks)
+    for wanted in [
+            ('camera', 'nominal', '', '', '', 'ok'), ('camera', 'nominal', 'boxed', '', '', 'infeasible'),
+            ('joint', 'nominal', '', '', '', 'ok'), ('joint', 'nominal', 'boxed', '', '', 'ok'),
+            ('joint', 'rate', 'boxed', '', 'reduced', 'ok'), ('camera', 'robust', '', '', '', 'ok'),
+            ('camera', 'robust', '', 'delayed', '', 'ok'),
+            ('camera', 'robust', 'boxed', '', 'reduced', 'ok')]:
+        assert wanted in variants, (wanted, sorted(variants))
+
+
+def expected_rows(program, tick, z):
+    """{block: (b - A z) as the constraint says it}, for the blocks present; SOC blocks as (t, ‖u‖)."""
+    s, c, t = program.structure, program.columns, tick
+    x, sigma = z[c['x']], tick.sigma
+    T = t.T if s.free is None else np.eye(6)[:, list(s.free)]
+    d = t.dt * (T @ x)
+    part = {name: z[c[name]] for name in ('tau_c', 'tau_s', 'rho', 'y', 't_r', 'y_e') if name in c}
+    rho = part['rho'][0] if 'rho' in part and t.reduced else 0.0
+    t_r = t.w * part['t_r'][0] if s.robust else 0.0
+    E = np.concatenate((t.e_c, t.w * t.e_s)) / sigma
+    lines = [np.eye(len(u)) if degenerate else line_projector(u)
+             for u, degenerate in ((t.e_c, t.degenerate[0]), (t.e_s, t.degenerate[1]))]
+    ahead = E + np.concatenate((t.G @ d, t.w * (t.L @ d)))
+    out = {'error_reduction': (t.lam + rho - t_r, np.linalg.norm(ahead)),
+           'pose_line': (part['tau_c'][0], np.linalg.norm(lines[0] @ t.G @ d)),
+           'image_line': (part['tau_s'][0], np.linalg.norm(lines[1] @ t.L @ d))}
+    worst = 0.0
+    if s.robust:
+        delta = t.D / sigma + d
+        out['interaction_error'] = (part['t_r'][0], np.linalg.norm(t.R @ part['y_e']))
+        out['displacement'] = np.concatenate((part['y'] - delta, part['y'] + delta))
+        if s.delayed:
+            out['error_displacement'] = np.concatenate((part['y_e'] - d, part['y_e'] + d))
+        worst = t.R @ part['y']
+    if s.image_bounds is not None:
+        s_lo, s_hi = s.image_limits()
+        shift = t.L @ t.D if s.robust else 0.0
+        cap = VISIBILITY_CAP / t.w + ((np.abs(t.L) + t.R) @ np.abs(t.D) / sigma if s.robust else 0.0)
+        hi = np.minimum(np.maximum((s_hi - t.noise_px - t.s - shift) / sigma, 0.0), cap)
+        lo = np.minimum(np.maximum((t.s - t.noise_px - s_lo + shift) / sigma, 0.0), cap)
+        out['visibility'] = np.concatenate((hi - t.L @ d - worst, lo + t.L @ d - worst))
+    if s.twist_rows:
+        v, nt = (T @ x)[list(s.twist_rows)], len(s.twist_rows)
+        bounds = np.minimum(t.twist_bounds / sigma, VELOCITY_CAP / t.dt)
+        out['velocity_box'] = np.concatenate((bounds[:nt] - v, bounds[nt:] + v))
+    if s.joint_box:
+        bounds = np.minimum(t.x_bounds / sigma, t.x_cap)
+        out['joint_box'] = np.concatenate((bounds[:s.m] - x, bounds[s.m:] + x))
+    if s.rate:
+        out['rate_bound'] = np.array([part['rho'][0], 1.0 - t.lam - part['rho'][0]])
     return out
 
 
-@pytest.fixture(scope='module')
-def monkeypatch_module():
-    with pytest.MonkeyPatch.context() as patch:
-        yield patch
+def test_each_row_block_is_its_equation_through_the_derived_pattern(ticks):
+    rng = np.random.default_rng(0)
+    for variant, found in ticks.items():
+        for structure, tick, _ in found:
+            program = ConeProgram(structure)
+            program.load(tick)
+            A = sparse.csc_matrix((program.data, program.indices, program.indptr), shape=program.shape)
+            z = rng.normal(size=program.shape[1])
+            got = program.b - A @ z
+            expected = expected_rows(program, tick, z)
+            assert set(expected) == set(program.rows), variant
+            for name, rows in program.rows.items():
+                value, want = got[rows], expected[name]
+                if isinstance(want, tuple):   # a second-order cone: the scalar, and the norm of the rest
+                    value, want = np.array([value[0], np.linalg.norm(value[1:])]), np.array(want)
+                assert np.allclose(value, want, rtol=1e-10, atol=1e-10 * max(1.0, np.abs(want).max())), \
+                    (variant, name, value, want)
 
 
-def _recording_init(init, kind):
-    serial = iter(range(10 ** 9))
-
-    def recording(self, *args, **kwargs):
-        init(self, *args, **kwargs)
-        self.recorded, self.serial = (kind, args, kwargs), (kind, next(serial))
-    return recording
-
-
-def _recording_solve(solve, out):
-    def recording(self, *args, **kwargs):
-        try:
-            result = solve(self, *args, **kwargs)
-        except ControlFailure as exc:
-            out.append((self.serial, self.recorded, args, kwargs, exc.status, None, None))
-            raise
-        out.append((self.serial, self.recorded, args, kwargs, 'ok', result, getattr(self, 'rate', None)))
-        return result
-    return recording
-
-
-def _blocked(interleaved):
-    """[hi_0, -lo_0, hi_1, ...] -> [hi; -lo]."""
-    return None if interleaved is None else np.concatenate((interleaved[0::2], interleaved[1::2]))
+def test_the_program_has_the_optimum_of_an_independent_cvxpy_formulation(ticks):
+    """The same status, and the same optimum (3.16) to the solvers' tolerances (ours: feasibility 1e-7 on
+    bounds up to VISIBILITY_CAP/w ~ 4e3 after σ-scaling, duality gap 1e-6)."""
+    for variant, found in ticks.items():
+        for structure, tick, status in found:
+            program = ConeProgram(structure)
+            try:
+                program.solve(tick)
+                ours = 'ok'
+            except ControlFailure as exc:
+                ours = exc.status
+            theirs, _, rho, optimum = program_cvxpy(structure, tick)
+            assert ours == theirs == status, variant
+            if ours != 'ok':
+                continue
+            value = float(np.asarray(program.q) @ np.asarray(program.solution.x))
+            assert abs(value - optimum) <= 1e-4 * (1.0 + abs(optimum)), (variant, value, optimum)
+            if structure.rate and tick.reduced:
+                assert abs(program.value('rho') - rho) <= 1e-4, (variant, program.value('rho'), rho)
 
 
-def _nominal(ctor_args, ctor_kwargs, args):
-    names = ('n_points', 'm', 'bounded', 'image_bounds', 'twist_rows', 'free', 'x_bounds', 'rate_variable')
-    p = dict(zip(names, ctor_args), **ctor_kwargs)
-    bounded, free, rate = list(p['bounded']), p.get('free'), p.get('rate_variable', False)
-    tick = args[:11]
-    if free is not None:
-        free = tuple(int(f) for f in free)
-        structure = Structure(p['n_points'], p['m'], free, p.get('image_bounds'),
-                              tuple(free[j] for j in bounded))
-        return structure, Tick(*tick, twist_bounds=_blocked(p['x_bounds']) if bounded else None)
-    T, x_bounds, x_cap, twist_bounds = (list(args[11:]) + [None] * 4)[:4]
-    structure = Structure(p['n_points'], p['m'], None, p.get('image_bounds'),
-                          tuple(int(r) for r in p.get('twist_rows', ())), joint_box=bool(bounded), rate=rate,
-                          rate_epsilon=soco.JOINT_RATE_EPSILON if rate else 1.0)
-    return structure, Tick(*tick, T=T, x_bounds=_blocked(x_bounds), x_cap=x_cap, twist_bounds=twist_bounds,
-                           reduced=rate)
-
-
-def _robust(ctor_args, ctor_kwargs, args, reduced):
-    names = ('n_points', 'T', 'v_lower', 'v_upper', 'image_bounds', 'delayed')
-    p = dict(zip(names, ctor_args), **ctor_kwargs)
-    T = np.asarray(p['T'])
-    free = tuple(int(np.flatnonzero(T[:, j])[0]) for j in range(T.shape[1]))
-    upper, lower = np.asarray(p['v_upper'], float), np.asarray(p['v_lower'], float)
-    bounded = np.flatnonzero(np.any(T != 0.0, axis=1) & np.isfinite(upper))
-    structure = Structure(p['n_points'], T.shape[1], free, p.get('image_bounds'), tuple(bounded.tolist()),
-                          rate=True, robust=True, delayed=p.get('delayed', False),
-                          rate_epsilon=robust_soco.REDUCED_RATE_EPSILON)
-    e_c, e_s, G, L, R, s, D, sigma, degenerate, dt, lam, w, alpha, noise_px = args
-    return structure, Tick(e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha, R=R, D=D,
-                           noise_px=noise_px, twist_bounds=np.concatenate((upper[bounded], -lower[bounded])),
-                           reduced=reduced)
-
-
-def line_objective(structure, tick, x_unit):
-    """α ‖A_{e_c} G d‖ + ‖A_{e_s} L d‖ of a unit-σ x, evaluated here (neither program's form)."""
-    T = tick.T if structure.free is None else np.eye(6)[:, list(structure.free)]
-    d = T @ x_unit * tick.dt
-
-    def off_line(u, v):
-        uu = float(u @ u)
-        return float(np.linalg.norm(v - u * (u @ v) / uu)) if uu > 1e-24 else float(np.linalg.norm(v))
-    return tick.alpha * off_line(tick.e_c, tick.G @ d) + off_line(tick.e_s, tick.L @ d)
-
-
-def replay(records):
-    """Each recorded tick on a new program, in the old programs' order: dicts of old and new outcomes."""
-    programs, rows = {}, []
-    for pid, (kind, ctor_args, ctor_kwargs), args, kwargs, status, result, rate in records:
-        if kind == 'nominal':
-            structure, tick = _nominal(ctor_args, ctor_kwargs, args)
-        else:
-            structure, tick = _robust(ctor_args, ctor_kwargs, args, kwargs['reduced'])
-        program = programs.get(pid)
-        if program is None or program.structure != structure:
-            program = programs[pid] = ConeProgram(structure)
-        row = dict(kind=kind, structure=structure, tick=tick, old=status)
-        try:
-            x, _ = program.solve(tick)
-            row['new'] = 'ok'
-        except ControlFailure as exc:
-            row['new'] = exc.status
-        if status == 'ok' and row['new'] == 'ok':
-            rho = program.value('rho') if structure.rate else None
-            if kind == 'nominal':
-                row.update(x_old=np.asarray(result[0]) / tick.sigma, x_new=np.asarray(x) / tick.sigma,
-                           rate_old=rate, rate_new=None if rho is None else tick.lam + max(0.0, rho))
-            else:
-                row.update(x_old=np.asarray(result[0])[list(structure.free)],
-                           x_new=np.asarray(x) / tick.sigma, rate_old=result[2], rate_new=max(0.0, rho))
-        rows.append(row)
-    return rows
-
-
-def test_the_new_builder_gives_the_old_programs_solutions_on_recorded_ticks(records):
-    rows = replay(records)
-    kinds = {(r['kind'], r['structure'].free is None, r['structure'].rate, r['tick'].reduced, r['old'])
-             for r in rows}
-    # every variant was exercised: camera and joint space, the boxes, rate_variable, robust and reduced
-    assert {('nominal', False, False, False, 'ok'), ('nominal', True, False, False, 'ok'),
-            ('nominal', True, True, True, 'ok'), ('robust', False, True, False, 'ok'),
-            ('robust', False, True, True, 'ok'), ('nominal', False, False, False, 'infeasible')} <= kinds
-    assert any(r['structure'].joint_box and r['structure'].twist_rows for r in rows)
-    assert any(r['structure'].delayed for r in rows)
-    mismatched = [(r['kind'], r['old'], r['new']) for r in rows if r['old'] != r['new']]
-    assert not mismatched, mismatched[:5]
-    for r in rows:
-        if 'x_old' not in r:
-            continue
-        structure, tick, x_old, x_new = r['structure'], r['tick'], r['x_old'], r['x_new']
-        if r['kind'] == 'nominal':
-            assert np.abs(x_new - x_old).max() <= 1e-8 * max(1.0, np.abs(x_old).max())
-            if structure.rate:
-                assert abs(r['rate_new'] - r['rate_old']) <= 1e-8
-            continue
-        assert abs(r['rate_new'] - r['rate_old']) <= 2e-4
-        old, new = line_objective(structure, tick, x_old), line_objective(structure, tick, x_new)
-        if tick.reduced:
-            epsilon = structure.rate_epsilon
-            assert abs((r['rate_new'] + epsilon * new) - (r['rate_old'] + epsilon * old)) <= 2e-4
-        else:
-            assert abs(new - old) <= 5e-4 * (1.0 + old)
+def test_a_line_cone_whose_error_is_zero_is_the_norm_and_the_next_tick_forgets_it(ticks):
+    """A_u = I for u ≈ 0 (R of M alone, partly in the spill rows when R[1:, 1:] of [u M] is short), then
+    the same program on an ordinary tick: every block is its equation again."""
+    rng = np.random.default_rng(1)
+    for variant in (('camera', 'nominal', '', '', '', 'ok'), ('joint', 'nominal', 'boxed', '', '', 'ok'),
+                    ('camera', 'robust', '', '', '', 'ok')):
+        structure, tick, _ = ticks[variant][len(ticks[variant]) // 2]
+        program = ConeProgram(structure)
+        at_goal = Tick(*(_copy(getattr(tick, name)) for name in FIELDS[:-1]), reduced=tick.reduced)
+        at_goal.e_c, at_goal.degenerate = np.zeros(6), (True, False)
+        for t in (at_goal, tick):
+            program.load(t)
+            A = sparse.csc_matrix((program.data, program.indices, program.indptr), shape=program.shape)
+            z = rng.normal(size=program.shape[1])
+            got, want = program.b - A @ z, expected_rows(program, t, z)['pose_line']
+            rows = got[program.rows['pose_line']]
+            assert np.allclose([rows[0], np.linalg.norm(rows[1:])], want, rtol=1e-10), (variant, t.degenerate)

@@ -2,7 +2,7 @@
 
 The references are independent of the robust program: the true interaction matrix of
 core.interaction at sampled true intrinsics and depths, the exact rigid-body motion of core.pose with
-the TRUE camera, and nominal SOCO's own program (core.soco.SocoProblem) for the fastest feasible λ.
+the TRUE camera, and nominal SOCO's own program (core.soco, fixed λ) for the fastest feasible λ.
 """
 import numpy as np
 import pytest
@@ -251,22 +251,6 @@ def test_nominal_soco_through_make_controller_is_unchanged_when_feasible():
         controller.set_goal(goal)
         outs.append(controller.compute(m))
     assert np.array_equal(outs[0].twist, outs[1].twist) and outs[0].achieved_rate == 0.99
-
-
-def test_every_entry_of_the_program_is_in_the_solver_pattern():
-    """The fixed CSC pattern (from a generic tick) holds every nonzero of every tick of a closed loop."""
-    controller = make_controller(ControllerConfig(dt=DT, image_bounds=BOUNDS, linear_velocity_limit=0.5,
-                                                  uncertainty=Uncertainty(focal_rel=0.1, latency_s=0.15)),
-                                 CAMERA)
-    start, goal_pose = (pose(*p) for p in BORDER_STARTS['90°'])
-    controller.set_goal(goal_at(goal_pose))
-    T = start
-    for _ in range(40):
-        out = controller.compute(seen_at(T))
-        assert out.status == 'ok'
-        problem = controller._robust
-        assert np.count_nonzero(problem.A) == np.count_nonzero(problem.A.ravel(order='F')[problem.index])
-        T = integrate_twist(T, out.twist, DT)
 
 
 def test_a_recorded_stop_counts_as_a_zero_command_in_the_pending_motion():

@@ -96,6 +96,11 @@ class Structure:
     delayed: bool = False
     rate_epsilon: float = 1.0
 
+    def image_limits(self):
+        """(s_lo, s_hi) of (3.22): the image bounds tiled over the points' (u, v)."""
+        u_min, v_min, u_max, v_max = (float(v) for v in self.image_bounds)
+        return np.tile([u_min, v_min], self.n_points), np.tile([u_max, v_max], self.n_points)
+
     def t_pattern(self) -> np.ndarray:
         """Which entries of T (6 x m) can be nonzero."""
         if self.free is None:
@@ -107,27 +112,40 @@ class Tick:
     """One tick's data. e_c (6,), e_s (2n,) px, G = G_c (6x6), L (2n x 6) px (robust: L̂), s (2n,) px,
     σ, degenerate = (‖e_c‖ ≈ 0, ‖e_s‖ ≈ 0), Δt, λ, w, α; T (6 x m, joint space); robust: R (2n x 6),
     D (6,), noise_px; joint space: x_bounds = [upper; -lower] of q̇ and x_cap their cap over σ;
-    twist_bounds = [hi; -lo] of the twist_rows; reduced: ρ enters (3.17) (a `rate` program)."""
+    twist_bounds = [hi; -lo] of the twist_rows; reduced: ρ enters (3.17) (a `rate` program). The program
+    adds C = [e_c  G Δt T], S = [e_s  L Δt T] (Fortran) with their blocks GH = G Δt T, LH = L Δt T, and
+    H = Δt T; the visibility rows count in `relaxed` the robust (3.22) bounds violated in the worst case."""
 
     __slots__ = ('e_c', 'e_s', 'G', 'L', 's', 'sigma', 'degenerate', 'dt', 'lam', 'w', 'alpha', 'T', 'R',
-                 'D', 'noise_px', 'x_bounds', 'x_cap', 'twist_bounds', 'reduced', 'GH', 'LH', 'H', 'relaxed')
+                 'D', 'noise_px', 'x_bounds', 'x_cap', 'twist_bounds', 'reduced', 'C', 'S', 'GH', 'LH', 'H',
+                 'relaxed')
 
     def __init__(self, e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha, T=None, R=None, D=None,
                  noise_px=0.0, x_bounds=None, x_cap=None, twist_bounds=None, reduced=False):
         self.e_c, self.e_s, self.G, self.L, self.s, self.sigma = e_c, e_s, G, L, s, sigma
         self.degenerate, self.dt, self.lam, self.w, self.alpha, self.T = degenerate, dt, lam, w, alpha, T
         self.R, self.D, self.noise_px, self.x_bounds, self.x_cap = R, D, noise_px, x_bounds, x_cap
-        self.twist_bounds, self.reduced = twist_bounds, reduced
+        self.twist_bounds, self.reduced, self.relaxed = twist_bounds, reduced, 0
+
+
+class Work:
+    """A block's Fortran work buffer (a matrix factorised in place by LAPACK), allocated by ConeProgram
+    in the buffer A's values are gathered from: an R factor reaches the solver without a copy."""
+
+    def __init__(self, rows: int, cols: int):
+        self.shape, self.array, self.offset = (rows, cols), None, 0
 
 
 @dataclass
 class Term:
     """The entries a block may set in one variable's columns: rows first..first+len(mask) of the
-    block, mask (rows x the variable's width) the pattern."""
+    block, mask (rows x the variable's width) the pattern; with a `source` (work, r0, c0), entry (i, j)
+    is work[r0 + i, c0 + j] instead of the block's own A."""
 
     variable: str
     first: int
     mask: np.ndarray
+    source: Optional[Tuple[Work, int, int]] = None
 
 
 @dataclass
@@ -162,13 +180,9 @@ def _one(value: float = 1.0) -> np.ndarray:
     return np.full((1, 1), value != 0.0)
 
 
-def _r_rows(M: np.ndarray, out: np.ndarray) -> None:
-    """The first len(out) rows of R in M = Q R into out, M factorised in place (a Fortran work buffer);
-    rows R lacks are 0. Only the upper triangle of out is meaningful (the pattern reads nothing else)."""
-    dgeqrf(M, overwrite_a=True)
-    k = min(len(out), M.shape[0])
-    out[:k] = M[:k]
-    out[k:] = 0.0
+def _triu(rows: int, cols: int, k: int = 0) -> np.ndarray:
+    """The pattern of an upper triangle (an R factor)."""
+    return np.triu(np.ones((rows, cols), dtype=bool), k)
 
 
 def error_reduction(s: Structure, c: dict) -> Rows:
@@ -176,19 +190,16 @@ def error_reduction(s: Structure, c: dict) -> Rows:
     [E  J] = Q1 R1, E = [e_c; w e_s], J = [G; w L] Δt T."""
     k2, m = 2 * s.n_points, s.m
     r1 = min(m + 1, 6 + k2)
-    work = np.zeros((6 + k2, m + 1), order='F')
-    x = c['x']
-    terms = [Term('x', 1, np.triu(np.ones((r1, m), dtype=bool), -1))]
+    work = Work(6 + k2, m + 1)
+    terms = [Term('x', 1, _triu(r1, m, -1), (work, 0, 1))]
     terms += [Term('rho', 0, _one())] * s.rate + [Term('t_r', 0, _one())] * s.robust
 
     def fill(A, b, t):
-        work[:6, 0], work[6:, 0] = t.e_c, t.e_s
-        work[6:, 0] *= t.w
-        work[:6, 1:] = t.GH
-        np.multiply(t.LH, t.w, out=work[6:, 1:])
-        dgeqrf(work, overwrite_a=True)
-        A[1:, x] = work[:r1, 1:]
-        b[0], b[1] = t.lam, -work[0, 0] / t.sigma
+        W = work.array
+        W[:6] = t.C
+        np.multiply(t.S, t.w, out=W[6:])
+        dgeqrf(W, overwrite_a=True)
+        b[0], b[1] = t.lam, -W[0, 0] / t.sigma
         if s.rate:
             A[0, c['rho']] = -1.0 if t.reduced else 0.0
         if s.robust:
@@ -196,23 +207,31 @@ def error_reduction(s: Structure, c: dict) -> Rows:
     return Rows('error_reduction', SOC, 1 + r1, terms, fill)
 
 
-def _line_distance(name: str, c: dict, tau: str, rows: int, m: int, error: str, matrix: str,
-                   degenerate: int) -> Rows:
-    """‖A_u M x‖ ≤ τ as the cone [τ; R[1:, 1:] x], [u M] = Q R (R of M itself when u ≈ 0: A_u = I)."""
-    r, x, c_tau = min(rows, m), c['x'], c[tau]
-    work = np.zeros((rows, m + 1), order='F')
-    terms = [Term(tau, 0, _one(-1.0)), Term('x', 1, np.triu(np.ones((r, m), dtype=bool)))]
+def _line_distance(name: str, c: dict, tau: str, rows: int, m: int, matrix: str, degenerate: int) -> Rows:
+    """‖A_u M x‖ ≤ τ as the cone [τ; R[1:, 1:] x], [u M] = Q R (R of M itself when u ≈ 0: A_u = I);
+    [u M] is the tick's `matrix` (Tick.C or Tick.S)."""
+    r, c_tau = min(rows, m), c[tau]
+    k = min(r, rows - 1)              # the rows of R[1:, 1:]; the r - k others: 0, or from R of M alone
+    work, spill = Work(rows, m + 1), Work(r - k, m)
+    terms = [Term(tau, 0, _one(-1.0)), Term('x', 1, _triu(r, m)[:k], (work, 1, 1))]
+    terms += [Term('x', 1 + k, _triu(r, m)[k:], (spill, 0, 0))] if r > k else []
+    spilled = [False]                 # the last tick (A_u = I) filled the spill rows: zero them again
 
     def fill(A, b, t):
-        work[:, 1:] = getattr(t, matrix)
-        if t.degenerate[degenerate]:
-            _r_rows(work[:, 1:], A[1:, x])
+        W = work.array
+        W[...] = getattr(t, matrix)
+        if t.degenerate[degenerate]:  # R of M, moved to where R[1:, 1:] of [u M] is read
+            dgeqrf(W[:, 1:], overwrite_a=True)
+            R = W[:r, 1:].copy()
+            W[1:1 + k, 1:] = R[:k]
+            if r > k:
+                spill.array[...] = R[k:]
+                spilled[0] = True
         else:
-            work[:, 0] = getattr(t, error)
-            dgeqrf(work, overwrite_a=True)
-            k = min(r, rows - 1)
-            A[1:1 + k, x] = work[1:1 + k, 1:]
-            A[1 + k:, x] = 0.0
+            dgeqrf(W, overwrite_a=True)
+            if spilled[0]:
+                spill.array[...] = 0.0
+                spilled[0] = False
     return Rows(name, SOC, 1 + r, terms, fill, _epigraph(c_tau))
 
 
@@ -225,12 +244,12 @@ def _epigraph(column: slice):
 
 def pose_line(s: Structure, c: dict) -> Rows:
     """(3.20): ‖A_{e_c} G d‖ ≤ τ_c, the camera's distance to its straight line."""
-    return _line_distance('pose_line', c, 'tau_c', 6, s.m, 'e_c', 'GH', 0)
+    return _line_distance('pose_line', c, 'tau_c', 6, s.m, 'C', 0)
 
 
 def image_line(s: Structure, c: dict) -> Rows:
     """(3.21): ‖A_{e_s} L d‖ ≤ τ_s, the features' distance to their straight lines."""
-    return _line_distance('image_line', c, 'tau_s', 2 * s.n_points, s.m, 'e_s', 'LH', 1)
+    return _line_distance('image_line', c, 'tau_s', 2 * s.n_points, s.m, 'S', 1)
 
 
 def interaction_error(s: Structure, c: dict) -> Optional[Rows]:
@@ -238,14 +257,13 @@ def interaction_error(s: Structure, c: dict) -> Optional[Rows]:
     if not s.robust:
         return None
     r4 = min(2 * s.n_points, 6)
-    work = np.zeros((2 * s.n_points, 6), order='F')
-    y_e = c['y_e']
+    work = Work(2 * s.n_points, 6)
 
     def fill(A, b, t):
-        work[...] = t.R
-        _r_rows(work, A[1:, y_e])
+        work.array[...] = t.R
+        dgeqrf(work.array, overwrite_a=True)
     return Rows('interaction_error', SOC, 1 + r4,
-                [Term('t_r', 0, _one(-1.0)), Term('y_e', 1, np.triu(np.ones((r4, 6), dtype=bool)))], fill,
+                [Term('t_r', 0, _one(-1.0)), Term('y_e', 1, _triu(r4, 6), (work, 0, 0))], fill,
                 _epigraph(c['t_r']))
 
 
@@ -283,8 +301,7 @@ def visibility(s: Structure, c: dict) -> Optional[Rows]:
     if s.image_bounds is None:
         return None
     k2, x = 2 * s.n_points, c['x']
-    u_min, v_min, u_max, v_max = (float(v) for v in s.image_bounds)
-    s_lo, s_hi = np.tile([u_min, v_min], s.n_points), np.tile([u_max, v_max], s.n_points)
+    s_lo, s_hi = s.image_limits()
     dense = np.ones((k2, s.m), dtype=bool)
     terms = [Term('x', 0, dense), Term('x', k2, dense)]
     if s.robust:
@@ -294,21 +311,29 @@ def visibility(s: Structure, c: dict) -> Optional[Rows]:
         A[:k2, x] = t.LH
         np.negative(t.LH, out=A[k2:, x])
         hi, lo = b[:k2], b[k2:]
-        np.subtract(s_hi, t.s, out=hi)
-        np.subtract(t.s, s_lo, out=lo)
+        image_slack(s_lo, s_hi, t.s, t.noise_px, hi, lo)
         cap = VISIBILITY_CAP / t.w
         if s.robust:
             A[:k2, c['y']] = A[k2:, c['y']] = t.R
             LD = t.L @ t.D
-            hi -= t.noise_px + LD
-            lo += LD - t.noise_px
-            cap = cap + (np.abs(t.L) + t.R) @ np.abs(t.D) / t.sigma
+            hi -= LD
+            lo += LD
+            cap = np.tile(cap + (np.abs(t.L) + t.R) @ np.abs(t.D) / t.sigma, 2)
         np.multiply(b, 1.0 / t.sigma, out=b)
         t.relaxed = int(np.count_nonzero(b < 0.0)) if s.robust else 0
         np.maximum(b, 0.0, out=b)
-        np.minimum(hi, cap, out=hi)
-        np.minimum(lo, cap, out=lo)
+        np.minimum(b, cap, out=b)
     return Rows('visibility', NONNEGATIVE, 2 * k2, terms, fill)
+
+
+def image_slack(s_lo, s_hi, s, noise_px: float, hi=None, lo=None):
+    """(s_hi - ν - s, s - ν - s_lo): the room each measured coordinate has in (3.22), ν px of noise off
+    (robust; 0 nominal), for the program's rows and core.robust_soco's exact check alike."""
+    hi, lo = np.subtract(s_hi, s, out=hi), np.subtract(s, s_lo, out=lo)
+    if noise_px:
+        hi -= noise_px
+        lo -= noise_px
+    return hi, lo
 
 
 def velocity_box(s: Structure, c: dict) -> Optional[Rows]:
@@ -391,14 +416,13 @@ class ConeProgram:
         c = self.columns = columns(s)
         blocks = [rows for rows in (build(s, c) for build in ROWS) if rows is not None]
         n_rows, n_cols = sum(rows.size for rows in blocks), max(part.stop for part in c.values())
-        self.A = np.zeros((n_rows, n_cols), order='F')
+        self.shape = (n_rows, n_cols)
+        self._flat = self._allocate(blocks)
+        self.A = self._flat[:n_rows * n_cols].reshape(self.shape, order='F')
         self.b, self.q = np.zeros(n_rows), np.zeros(n_cols)
-        pattern = np.zeros((n_rows, n_cols), dtype=bool)
-        self.rows, self.fills, self.cones, start = {}, [], [], 0
+        entries, self.rows, self.fills, self.cones, start = [], {}, [], [], 0
         for rows in blocks:
-            for term in rows.terms:
-                first = start + term.first
-                pattern[first:first + len(term.mask), c[term.variable]] |= term.mask
+            entries += [self._entries(term, start) for term in rows.terms]
             view = (self.A[start:start + rows.size], self.b[start:start + rows.size])
             if rows.constant is not None:
                 rows.constant(view[0])
@@ -412,21 +436,49 @@ class ConeProgram:
             start += rows.size
         self.cones = [clarabel.NonnegativeConeT(cone) if isinstance(cone, int) else cone
                       for cone in self.cones]
-        self.index = np.flatnonzero(pattern.ravel(order='F'))      # CSC order: by column, then row
-        self.indices = (self.index % n_rows).astype(np.int64)
-        self.indptr = np.searchsorted(self.index // n_rows, np.arange(n_cols + 1)).astype(np.int64)
-        self.shape, self.data = (n_rows, n_cols), np.empty(len(self.index))
-        self._flat = self.A.ravel(order='F')
-        k2 = 2 * s.n_points
-        self.GH, self.LH = np.empty((6, s.m)), np.empty((k2, s.m))
+        row, col, position = (np.concatenate(part) for part in zip(*entries))
+        order = np.lexsort((row, col))                              # CSC: by column, then row
+        if len(np.unique(col * n_rows + row)) != len(row):
+            raise RuntimeError('cone program: two row blocks set the same entry of A')
+        self.index, self.indices = position[order], row[order].astype(np.int64)
+        self.indptr = np.searchsorted(col[order], np.arange(n_cols + 1)).astype(np.int64)
+        self.data = np.empty(len(self.index))
+        self.C, self.S = np.zeros((6, s.m + 1), order='F'), np.zeros((2 * s.n_points, s.m + 1), order='F')
+        self.GH, self.LH = self.C[:, 1:], self.S[:, 1:]
         self._selection = None if s.free is None else np.eye(6)[:, list(s.free)]
         self.P = sparse.csc_matrix((n_cols, n_cols))
         self.settings = clarabel_settings()
-        self.solver, self.solution, self.fresh_solves, self._objective = None, None, 0, None
+        self.solver, self.solution, self.fresh_solves = None, None, 0
+        self._objective, self._q_pending = None, False     # the (α, reduced) q was built for
+
+    def _allocate(self, blocks) -> np.ndarray:
+        """The gather buffer: A (Fortran order), then every Work of the blocks' terms (views into it)."""
+        works = list({id(term.source[0]): term.source[0] for rows in blocks for term in rows.terms
+                      if term.source}.values())
+        offset = self.shape[0] * self.shape[1]
+        flat = np.zeros(offset + sum(w.shape[0] * w.shape[1] for w in works))
+        for work in works:
+            size = work.shape[0] * work.shape[1]
+            work.array, work.offset = flat[offset:offset + size].reshape(work.shape, order='F'), offset
+            offset += size
+            for view in (work.array, work.array[:, 1:]):   # LAPACK must factorise them where they are
+                if view.size and not np.shares_memory(dgeqrf(view, overwrite_a=True)[0], flat):
+                    raise RuntimeError('scipy dgeqrf did not factorise a work buffer in place')
+        return flat
+
+    def _entries(self, term: Term, start: int):
+        """(row, column, position in the gather buffer) of a term's pattern entries."""
+        i, j = np.nonzero(term.mask)
+        row, col = start + term.first + i, self.columns[term.variable].start + j
+        if term.source is None:
+            return row, col, row + col * self.shape[0]
+        work, r0, c0 = term.source
+        return row, col, work.offset + (r0 + i) + (c0 + j) * work.shape[0]
 
     def load(self, t: Tick) -> None:
         """A's values, b and q of one tick, in the preallocated buffers."""
         s = self.structure
+        self.C[:, 0], self.S[:, 0] = t.e_c, t.e_s
         if s.free is None:
             np.matmul(t.G, t.T, out=self.GH)
             np.matmul(t.L, t.T, out=self.LH)
@@ -438,19 +490,21 @@ class ConeProgram:
         else:
             np.multiply(t.G[:, s.free], t.dt, out=self.GH)
             np.multiply(t.L[:, s.free], t.dt, out=self.LH)
-        t.GH, t.LH = self.GH, self.LH
+        t.C, t.S, t.GH, t.LH = self.C, self.S, self.GH, self.LH
         if s.robust:
             t.H = (self._selection if t.T is None else t.T) * t.dt
         for fill, A, b in self.fills:
             fill(A, b, t)
-        objective(s, self.columns, self.q, t)
+        if (t.alpha, t.reduced) != self._objective:    # q changes with α and the phase only
+            self._objective, self._q_pending = (t.alpha, t.reduced), True
+            objective(s, self.columns, self.q, t)
         np.take(self._flat, self.index, out=self.data)
 
     def solve(self, t: Tick):
         """(x times σ as a list, iterations) of one tick; ControlFailure when Clarabel does not solve it."""
         self.load(t)
         try:
-            solution = self._persistent(t)
+            solution = self._persistent()
             if solution.status != clarabel.SolverStatus.Solved:
                 solution = self._fresh()
         except Exception as exc:  # whatever the binding raises, compute() must not
@@ -475,15 +529,19 @@ class ConeProgram:
         parts = [self.solution.s[self.rows[name]] for name in names if name in self.rows]
         return min((min(part) for part in parts if len(part)), default=math.inf)
 
-    def _persistent(self, t: Tick):
+    def push(self) -> None:
+        """Hand the loaded values to the persistent solver (q only when α or the phase changed; lists
+        cross into Clarabel about twice as fast as arrays)."""
+        if self._q_pending:
+            self._q_pending = False
+            self.solver.update(A=self.data.tolist(), b=self.b.tolist(), q=self.q.tolist())
+        else:
+            self.solver.update(A=self.data.tolist(), b=self.b.tolist())
+
+    def _persistent(self):
         if self.solver is None:
             return self._fresh()
-        objective_key = (t.alpha, t.reduced)
-        if objective_key != self._objective:
-            self._objective = objective_key
-            self.solver.update(A=self.data.tolist(), b=self.b.tolist(), q=self.q.tolist())
-        else:   # lists cross into Clarabel ~2x faster than arrays
-            self.solver.update(A=self.data.tolist(), b=self.b.tolist())
+        self.push()
         return self.solver.solve()
 
     def _fresh(self):
@@ -491,5 +549,5 @@ class ConeProgram:
         A = sparse.csc_matrix((self.data.copy(), self.indices, self.indptr), shape=self.shape)
         self.solver = clarabel.DefaultSolver(self.P, self.q.copy(), A, self.b.copy(), self.cones,
                                              self.settings)
-        self._objective = None
+        self._q_pending = False
         return self.solver.solve()

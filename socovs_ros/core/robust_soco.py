@@ -25,7 +25,7 @@ L), whose displacement d_n is optimal for (3.16) under the nominal (3.17). The r
 ‖E + κ a‖ + κ b ≤ λσ with a = [G d_n; w L̂ d_n] and b = w ‖R |d_n|‖, is a scalar quadratic in κ
 (`stretch_to_robust_cone`): the smallest κ ≥ 1 that meets it takes the same direction further, until the
 worst-case error decreases at λ. When κ d_n also passes the robust (3.22) (with D) and (3.23), exactly
-as the program states them (`RobustSocoProblem.admits`), it is the tick's command: every robust
+as the program states them (`admits`), it is the tick's command: every robust
 constraint holds for it, and it keeps nominal SOCO's path (the direction field is the same; only the
 step is longer). Otherwise the robust program below is solved. The nominal direction is not tried
 while the last robust solution has a visibility or velocity row active (the border, the limits), nor
@@ -40,20 +40,20 @@ achieved λ + ρ. When even ρ = 1 - λ (no decrease) is infeasible, or Clarabel
 SOCO (no uncertainty, no latency) runs core.soco's program and only its 'infeasible' ticks come here,
 with R = 0 and D = 0.
 
-Scaling as in core.soco: every right-hand side over σ = ‖[e_c; w e_s]‖, the twist multiplied back; the
-scaled visibility bounds capped at VISIBILITY_CAP/w + (|L̂| + R)|D|/σ and the velocity bounds at
+The program is core.cone_program's with `robust` and `rate` (its rows `interaction_error`,
+`displacement`, `error_displacement`, the robust terms of `error_reduction` and `visibility`). Scaling
+as in core.soco: every right-hand side over σ = ‖[e_c; w e_s]‖, the twist multiplied back; the scaled
+visibility bounds capped at VISIBILITY_CAP/w + (|L̂| + R)|D|/σ and the velocity bounds at
 VELOCITY_CAP/Δt, bounds the cone (3.17) already implies (so the feasible set is unchanged).
 """
 import math
 
-import clarabel
 import numpy as np
-from scipy import sparse
-from scipy.linalg.lapack import dgeqrf
 
+from socovs_ros.core.cone_program import ConeProgram, Structure, Tick, image_slack
 from socovs_ros.core.controllers import ControlFailure
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.soco import VELOCITY_CAP, VISIBILITY_CAP, SocoController, clarabel_settings
+from socovs_ros.core.soco import SocoController
 from socovs_ros.core.uncertainty import Uncertainty, delay_pieces, interaction_bounds
 
 #: weight of α τ_c + τ_s against ρ in the reduced-rate phase. Smaller weights find a rate closer to the
@@ -71,198 +71,20 @@ NOMINAL_RETRY = 8
 #: commands remembered for the latency prediction (latency up to this many Δt)
 HISTORY = 64
 
-_INFEASIBLE = {clarabel.SolverStatus.PrimalInfeasible, clarabel.SolverStatus.AlmostPrimalInfeasible}
 
-
-def _r_factor(M: np.ndarray, rows: int, overwrite: bool = False) -> np.ndarray:
-    """The first `rows` rows (at most M's) of R in M = Q R (LAPACK dgeqrf; `overwrite`: M is a Fortran
-    work buffer, factorised in place): ‖R z‖ = ‖M z‖ when rows covers M's columns."""
-    return np.triu(dgeqrf(M, overwrite_a=overwrite)[0][:rows])
-
-
-class RobustSocoProblem:
-    """The robust cone program for one structure (points, T, finite limits, bounds) on a fixed pattern.
-
-    Variables [x (m), τ_c, τ_s, y (6), t_r, ρ] and, when `delayed` (latency > 0, D ≠ 0), y_e (6) with
-    ±d ≤ y_e for the L-error cone; without latency y ≥ |d| serves both. Rows (s = b - A x ∈ K) in the
-    order of the module docstring: SOC (3.17) 1+(m+1), SOC (3.20) 1+6, SOC (3.21) 1+min(2n, m),
-    SOC ‖R y_e‖ ≤ t_r 1+min(2n, 6), then nonnegative: ±(D + d) ≤ y, [±d ≤ y_e], (3.22) upper and lower,
-    (3.23), ρ ≥ 0, ρ ≤ 1 - λ (the cones QR-compressed as in core.soco). Everything is over σ.
-    A is filled dense (the blocks that depend only on T and Δt once, the rest per tick) and handed to
-    Clarabel on the pattern of a generic tick (structural zeros dropped, e.g. the masked axes of a
-    selection T), so that the persistent solver is updated in place.
-    """
-
-    def __init__(self, n_points: int, T: np.ndarray, v_lower: np.ndarray, v_upper: np.ndarray,
-                 image_bounds=None, delayed: bool = False):
-        self.n, self.T, self.delayed = n_points, np.array(T, dtype=float), delayed
-        self.m = m = self.T.shape[1]
-        k2 = 2 * n_points
-        self.X, self.TC, self.TS, self.Y, self.TR, self.RHO = slice(0, m), m, m + 1, slice(m + 2, m + 8), \
-            m + 8, m + 9
-        self.YE = slice(m + 10, m + 16) if delayed else self.Y
-        cols = m + (16 if delayed else 10)
-        self.visibility = image_bounds is not None
-        if self.visibility:
-            u_min, v_min, u_max, v_max = image_bounds
-            self.s_lo = np.tile([float(u_min), float(v_min)], n_points)
-            self.s_hi = np.tile([float(u_max), float(v_max)], n_points)
-        self.bounded = np.flatnonzero(np.any(self.T != 0.0, axis=1) & np.isfinite(v_upper))
-        self.v_hi = np.asarray(v_upper, float)[self.bounded]
-        self.v_lo = np.asarray(v_lower, float)[self.bounded]
-        # each cone's vector part QR-compressed to r rows (as in core.soco)
-        self.r1, self.r3, self.r4 = m + 1, min(k2, m), min(k2, 6)
-        self.c1, self.c2 = 0, 2 + m
-        self.c3 = self.c2 + 7
-        self.c4 = self.c3 + 1 + self.r3
-        self.nn = self.y = self.c4 + 1 + self.r4
-        self.ye = self.y + 12
-        self.vis = self.ye + (12 if delayed else 0)
-        self.vel = self.vis + (2 * k2 if self.visibility else 0)
-        self.rho = self.vel + 2 * len(self.bounded)
-        rows = self.rho + 2
-        self.shape = (rows, cols)
-        self.cones = [clarabel.SecondOrderConeT(1 + self.r1), clarabel.SecondOrderConeT(7),
-                      clarabel.SecondOrderConeT(1 + self.r3), clarabel.SecondOrderConeT(1 + self.r4),
-                      clarabel.NonnegativeConeT(rows - self.nn)]
-        self.A = np.zeros(self.shape, order='F')
-        self.M1 = np.zeros((6 + k2, m + 1), order='F')   # [E/σ  J] of (3.17)
-        self.M3 = np.zeros((k2, m + 1), order='F')       # [e_s  L̂ H] of (3.21)
-        self.b = np.zeros(rows)
-        self.q = np.zeros(cols)
-        A, eye, nb = self.A, np.eye(6), len(self.bounded)
-        A[self.c2, self.TC] = A[self.c3, self.TS] = A[self.c4, self.TR] = -1.0
-        A[self.y:self.y + 6, self.Y] = A[self.y + 6:self.y + 12, self.Y] = -eye
-        if delayed:
-            A[self.ye:self.ye + 6, self.YE] = A[self.ye + 6:self.ye + 12, self.YE] = -eye
-        A[self.vel:self.vel + nb, self.X] = self.T[self.bounded]
-        A[self.vel + nb:self.vel + 2 * nb, self.X] = -self.T[self.bounded]
-        A[self.rho, self.RHO], A[self.rho + 1, self.RHO] = -1.0, 1.0
-        self.dt = None
-        # the pattern: a generic tick in the reduced-rate phase
-        rng = np.random.default_rng(0)
-        self.fill(rng.normal(size=6), rng.normal(size=k2), rng.normal(size=(6, 6)), rng.normal(size=(k2, 6)),
-                  rng.uniform(1, 2, size=(k2, 6)), rng.normal(size=k2), rng.normal(size=6), 1.0,
-                  (False, False), 0.1, 0.5, 0.5, 1.0, 0.0, True)
-        pattern = self.A != 0.0
-        self.index = np.flatnonzero(pattern.ravel(order='F'))
-        csc = sparse.csc_matrix(pattern.astype(float))
-        self.indices, self.indptr = csc.indices.astype(np.int64), csc.indptr.astype(np.int64)
-        self.P = sparse.csc_matrix((cols, cols))
-        self.settings = clarabel_settings()
-        self.solver = None
-        self.fresh_solves = 0
-
-    def fill(self, e_c, e_s, G, L, R, s, D, sigma, degenerate, dt, lam, w, alpha, noise_px, reduced) -> None:
-        """A, b, q of one tick (see the class docstring); `reduced`: ρ enters (3.17), objective ρ + ε(...)."""
-        A, b, q = self.A, self.b, self.q
-        X, k2, y = self.X, 2 * self.n, self.y
-        if dt != self.dt:
-            self.dt, self.H = dt, self.T * dt
-            A[y:y + 6, X], A[y + 6:y + 12, X] = self.H, -self.H
-            if self.delayed:
-                A[self.ye:self.ye + 6, X], A[self.ye + 6:self.ye + 12, X] = self.H, -self.H
-        GH, LH = G @ self.H, L @ self.H
-        inv = 1.0 / sigma
-        # (3.17): [λ + ρ - w t_r ; R1 [1; x]],  [E/σ  J] = Q1 R1
-        c1, c4 = self.c1, self.c4
-        A[c1, self.TR] = w
-        A[c1, self.RHO] = -1.0 if reduced else 0.0
-        b[c1] = lam
-        M1 = self.M1
-        M1[:6, 0], M1[:6, 1:] = e_c * inv, GH
-        M1[6:, 0], M1[6:, 1:] = w * (e_s * inv), w * LH
-        R1 = _r_factor(M1, self.r1, overwrite=True)
-        b[c1 + 1:c1 + 2 + self.m], A[c1 + 1:c1 + 2 + self.m, X] = R1[:, 0], -R1[:, 1:]
-        # (3.20): the distance to the line through e_c (A_u = I when u ≈ 0)
-        A[self.c2 + 1:self.c2 + 7, X] = -GH if degenerate[0] else np.outer(e_c, (e_c @ GH) / (e_c @ e_c)) - GH
-        # (3.21): ‖A_{e_s} L̂ d‖ = ‖R[1:, 1:] x‖ with [e_s  L̂ H] = Q R (R of L̂ H when e_s ≈ 0)
-        if degenerate[1]:
-            R3 = _r_factor(LH, self.r3)
-        else:
-            self.M3[:, 0], self.M3[:, 1:] = e_s, LH
-            R3 = _r_factor(self.M3, self.r3 + 1, overwrite=True)[1:, 1:]
-        c3 = self.c3 + 1
-        A[c3:c3 + len(R3), X] = -R3
-        A[c3 + len(R3):c3 + self.r3, X] = 0.0         # rows R lacks
-        # ‖R y_e‖ = ‖R4 y_e‖ ≤ t_r (R = Q4 R4), and ±(D/σ + d) ≤ y
-        D_bar = D * inv
-        abs_D = np.abs(D_bar)
-        A[c4 + 1:c4 + 1 + self.r4, self.YE] = -_r_factor(R, self.r4)
-        b[y:y + 6], b[y + 6:y + 12] = -D_bar, D_bar
-        self.relaxed = 0
-        if self.visibility:
-            vis = self.vis
-            LD = L @ D
-            slack_hi, slack_lo = self.visibility_slack(s, noise_px)
-            hi, lo = (slack_hi - LD) * inv, (slack_lo + LD) * inv
-            self.relaxed = int(np.count_nonzero(hi < 0.0) + np.count_nonzero(lo < 0.0))
-            cap = VISIBILITY_CAP / w + (np.abs(L) + R) @ abs_D
-            A[vis:vis + k2, X], A[vis:vis + k2, self.Y] = LH, R
-            A[vis + k2:vis + 2 * k2, X], A[vis + k2:vis + 2 * k2, self.Y] = -LH, R
-            b[vis:vis + k2] = np.minimum(np.maximum(hi, 0.0), cap)
-            b[vis + k2:vis + 2 * k2] = np.minimum(np.maximum(lo, 0.0), cap)
-        nb, vel = len(self.bounded), self.vel
-        if nb:
-            cap = VELOCITY_CAP / dt
-            b[vel:vel + nb] = np.minimum(self.v_hi * inv, cap)
-            b[vel + nb:vel + 2 * nb] = np.minimum(-self.v_lo * inv, cap)
-        b[self.rho + 1] = 1.0 - lam
-        scale = REDUCED_RATE_EPSILON if reduced else 1.0
-        q[self.TC], q[self.TS] = scale * alpha, scale
-        q[self.RHO] = 1.0 if reduced else 0.0
-
-    def solve(self, *tick, reduced: bool):
-        """(twist per unit σ (6,), iterations, ρ) of one tick; ControlFailure when Clarabel cannot solve it.
-
-        `tick` is fill's arguments but `reduced`.
-        """
-        self.fill(*tick, reduced)
-        data = self.A.ravel(order='F')[self.index]
-        try:
-            if self.solver is None:
-                solution = self._fresh(data)
-            else:
-                self.solver.update(A=data.tolist(), b=self.b.tolist(), q=self.q.tolist())
-                solution = self.solver.solve()
-                if solution.status != clarabel.SolverStatus.Solved:
-                    solution = self._fresh(data)
-        except Exception as exc:  # whatever the binding raises, compute() must not
-            self.solver = None
-            raise ControlFailure('solver_failed', f'Clarabel raised {type(exc).__name__}: {exc}') from exc
-        if solution.status in _INFEASIBLE:
-            raise ControlFailure('infeasible', f'robust SOCO infeasible (Clarabel: {solution.status})')
-        if solution.status != clarabel.SolverStatus.Solved:
-            raise ControlFailure('solver_failed',
-                                 f'Clarabel did not solve the robust SOCO tick: {solution.status}')
-        x = np.asarray(solution.x)
-        self.bound_active = bool(np.min(solution.s[self.vis:self.rho], initial=np.inf) < ACTIVE_SLACK)
-        return self.T @ x[self.X], solution.iterations, max(0.0, float(x[self.RHO]))
-
-    def visibility_slack(self, s, noise_px):
-        """(s_hi - ν - s, s - ν - s_lo): the room each measured coordinate has, ν px of noise off, in the
-        robust (3.22)."""
-        return self.s_hi - noise_px - s, s - noise_px - self.s_lo
-
-    def admits(self, twist, delta, L, R, s, noise_px) -> bool:
-        """Whether a twist and the displacement δ = D + d it ends at meet the robust (3.22) and (3.23)
-        exactly as the program states them, unscaled (no coordinate may be outside in the worst case)."""
-        if self.visibility:
-            slack_hi, slack_lo = self.visibility_slack(s, noise_px)
-            if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
-                return False
-            moved, worst = L @ delta, R @ np.abs(delta)
-            if np.any(moved + worst > slack_hi) or np.any(worst - moved > slack_lo):
-                return False
-        twist = np.asarray(twist)[self.bounded]
-        return bool(np.all(twist <= self.v_hi) and np.all(twist >= self.v_lo))
-
-    def _fresh(self, data):
-        self.fresh_solves += 1
-        A = sparse.csc_matrix((data, self.indices, self.indptr), shape=self.shape)
-        self.solver = clarabel.DefaultSolver(self.P, self.q.copy(), A, self.b.copy(), self.cones,
-                                             self.settings)
-        return self.solver.solve()
+def admits(structure: Structure, twist, delta, tick: Tick, v_lower, v_upper) -> bool:
+    """Whether a twist and the displacement δ = D + d it ends at meet the robust (3.22) and (3.23)
+    exactly as the program states them, unscaled (no coordinate may be outside in the worst case)."""
+    if structure.image_bounds is not None:
+        slack_hi, slack_lo = image_slack(*structure.image_limits(), tick.s, tick.noise_px)
+        if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
+            return False
+        moved, worst = tick.L @ delta, tick.R @ np.abs(delta)
+        if np.any(moved + worst > slack_hi) or np.any(worst - moved > slack_lo):
+            return False
+    rows = list(structure.twist_rows)
+    twist = np.asarray(twist)[rows]
+    return bool(np.all(twist <= v_upper[rows]) and np.all(twist >= v_lower[rows]))
 
 
 def stretch_to_robust_cone(E: np.ndarray, a: np.ndarray, b: float, bound: float):
@@ -372,11 +194,13 @@ class RobustSocoController(SocoController):
         else:
             L_nominal, (L, R) = L, interaction_bounds(self.camera, features, depths, u)
         delayed = self._latency > 0.0
-        if self._robust is None or self._robust.delayed != delayed:
-            self._robust = RobustSocoProblem(len(features), np.eye(6)[:, self._free], self._v_lower,
-                                             self._v_upper, config.image_bounds, delayed)
-        tick = (e_c, e_s, G, L, R, s, self.pending_displacement(), sigma, degenerate, config.dt, lam,
-                self._weight, self.alpha, u.noise_px)
+        if self._robust is None or self._robust.structure.delayed != delayed:
+            structure = Structure(len(features), len(self._free), tuple(self._free.tolist()),
+                                  config.image_bounds, self._camera_rows, rate=True, robust=True,
+                                  delayed=delayed, rate_epsilon=REDUCED_RATE_EPSILON)
+            self._robust = ConeProgram(structure, 'robust SOCO')
+        tick = Tick(e_c, e_s, G, L, s, sigma, degenerate, config.dt, lam, self._weight, self.alpha, R=R,
+                    D=self.pending_displacement(), noise_px=u.noise_px, twist_bounds=self._camera_bounds)
         iterations = 0
         if robust:
             if self._nominal_wait:
@@ -388,19 +212,28 @@ class RobustSocoController(SocoController):
                     return twist, iterations
                 self._nominal_wait = NOMINAL_RETRY
             try:
-                twist, more, _ = self._robust.solve(*tick, reduced=False)
-                self._rate, self._relaxed = lam, self._robust.relaxed
-                self._robust_bound = self._robust.bound_active
-                return (twist * sigma).tolist(), iterations + more
+                twist, more = self._robust_solve(tick)
+                self._rate, self._relaxed = lam, tick.relaxed
+                self._robust_bound = self._robust.min_slack('visibility', 'velocity_box') < ACTIVE_SLACK
+                return twist, iterations + more
             except ControlFailure as exc:
                 if exc.status != 'infeasible':
                     raise
-        twist, more, rho = self._robust.solve(*tick, reduced=True)
-        self._rate, self._relaxed = lam + rho, self._robust.relaxed
+        tick.reduced = True
+        twist, more = self._robust_solve(tick)
+        self._rate, self._relaxed = lam + max(0.0, self._robust.value('rho')), tick.relaxed
         if self._rate >= 1.0 - NO_DECREASE:
             raise ControlFailure('infeasible', f'no feasible decrease (lambda {self._rate:.6g} >= 1) inside '
                                  'the velocity and visibility limits')
-        return (twist * sigma).tolist(), iterations + more
+        return twist, iterations + more
+
+    def _robust_solve(self, tick: Tick):
+        """(twist6, iterations) of the robust program on a tick."""
+        x, iterations = self._robust.solve(tick)
+        twist = [0.0] * 6
+        for j, v in zip(self._free.tolist(), x):
+            twist[j] = v
+        return twist, iterations
 
     def _joint_velocity(self, features, depths, pose, q, J, sv, lower, upper):
         """Joint space: nominal SOCO's tick (core.soco); when λ cannot be met inside the joint box, the
@@ -414,31 +247,33 @@ class RobustSocoController(SocoController):
                 raise
             failure = exc
         if self._rated is None:
-            self._rated = self._boxed_problem(len(features), rate_variable=True)
+            self._rated = self._joint_program(len(features), boxed=True, rate=True)
         try:
             qdot, iterations = self._solve_boxed(self._rated, features, depths, pose, J, sv, lower, upper)
         except ControlFailure as exc:
             if exc.status == 'infeasible':   # not even no decrease: the first failure says why
                 raise failure from None
             raise
-        if self._rated.rate >= 1.0 - NO_DECREASE:
+        rate = self.config.error_reduction_rate + max(0.0, self._rated.value('rho'))
+        if rate >= 1.0 - NO_DECREASE:
             raise failure
-        self._rate = self._rated.rate
+        self._rate = rate
         return qdot, iterations
 
     def _stretched_nominal(self, features, depths, L_nominal, tick):
         """(twist, iterations) of nominal SOCO's direction stretched to the robust (3.17), when it meets
         every robust row (module docstring); (None, iterations spent) when it does not."""
-        e_c, e_s, G, L, R, s, D, sigma, degenerate, dt, lam, w, _, noise_px = tick
         try:
-            twist, iterations = super()._solve_tick(features, depths, e_c, e_s, G, L_nominal, s, sigma,
-                                                    degenerate)
+            twist, iterations = super()._solve_tick(features, depths, tick.e_c, tick.e_s, tick.G, L_nominal,
+                                                    tick.s, tick.sigma, tick.degenerate)
         except ControlFailure:   # infeasible or unsolved under the nominal model: the robust program decides
             return None, 0
-        twist = np.asarray(twist)
-        d = twist * dt
-        kappa = stretch_to_robust_cone(np.concatenate((e_c, w * e_s)), np.concatenate((G @ d, w * (L @ d))),
-                                       w * float(np.linalg.norm(R @ np.abs(d))), lam * sigma)
-        if kappa is None or not self._robust.admits(kappa * twist, D + kappa * d, L, R, s, noise_px):
+        twist, t, w = np.asarray(twist), tick, tick.w
+        d = twist * t.dt
+        kappa = stretch_to_robust_cone(np.concatenate((t.e_c, w * t.e_s)),
+                                       np.concatenate((t.G @ d, w * (t.L @ d))),
+                                       w * float(np.linalg.norm(t.R @ np.abs(d))), t.lam * t.sigma)
+        if kappa is None or not admits(self._robust.structure, kappa * twist, t.D + kappa * d, t,
+                                       self._v_lower, self._v_upper):
             return None, iterations
         return (kappa * twist).tolist(), iterations

@@ -151,7 +151,8 @@ class Term:
 @dataclass
 class Rows:
     """One block of rows: its cone, size, pattern, per-tick fill(A, b, tick) on its rows' views, and the
-    entries that never change, constant(A) (written once)."""
+    entries that never change, constant(A) (written once). `consumes`: the fill factorises one of the
+    tick's matrices (C or S) in place, so the program runs it after every other block's fill."""
 
     name: str
     cone: str
@@ -159,10 +160,12 @@ class Rows:
     terms: List[Term]
     fill: Callable
     constant: Optional[Callable] = None
+    consumes: bool = False
 
 
-def columns(s: Structure) -> dict:
-    """The variables' column slices: x, τ_c, τ_s [, ρ] [, y (6), t_r [, y_e (6)]] (y_e is y undelayed)."""
+def layout(s: Structure) -> dict:
+    """The variables' column slices: x, τ_c, τ_s [, ρ] [, y (6), t_r [, y_e (6)]] (y_e is y undelayed),
+    and the Work buffers of the tick's matrices C = [e_c  G Δt T], S = [e_s  L Δt T] (see Tick)."""
     widths = [('x', s.m), ('tau_c', 1), ('tau_s', 1)] + [('rho', 1)] * s.rate
     if s.robust:
         widths += [('y', 6), ('t_r', 1)] + [('y_e', 6)] * s.delayed
@@ -172,6 +175,7 @@ def columns(s: Structure) -> dict:
         start += width
     if s.robust and not s.delayed:
         out['y_e'] = out['y']
+    out['C'], out['S'] = Work(6, s.m + 1), Work(2 * s.n_points, s.m + 1)
     return out
 
 
@@ -207,19 +211,20 @@ def error_reduction(s: Structure, c: dict) -> Rows:
     return Rows('error_reduction', SOC, 1 + r1, terms, fill)
 
 
-def _line_distance(name: str, c: dict, tau: str, rows: int, m: int, matrix: str, degenerate: int) -> Rows:
+def _line_distance(name: str, c: dict, tau: str, matrix: str, m: int, degenerate: int) -> Rows:
     """‖A_u M x‖ ≤ τ as the cone [τ; R[1:, 1:] x], [u M] = Q R (R of M itself when u ≈ 0: A_u = I);
-    [u M] is the tick's `matrix` (Tick.C or Tick.S)."""
-    r, c_tau = min(rows, m), c[tau]
+    [u M] is the tick's `matrix` (C or S), factorised where the program wrote it."""
+    work = c[matrix]
+    rows, c_tau = work.shape[0], c[tau]
+    r = min(rows, m)
     k = min(r, rows - 1)              # the rows of R[1:, 1:]; the r - k others: 0, or from R of M alone
-    work, spill = Work(rows, m + 1), Work(r - k, m)
+    spill = Work(r - k, m)
     terms = [Term(tau, 0, _one(-1.0)), Term('x', 1, _triu(r, m)[:k], (work, 1, 1))]
     terms += [Term('x', 1 + k, _triu(r, m)[k:], (spill, 0, 0))] if r > k else []
     spilled = [False]                 # the last tick (A_u = I) filled the spill rows: zero them again
 
     def fill(A, b, t):
         W = work.array
-        W[...] = getattr(t, matrix)
         if t.degenerate[degenerate]:  # R of M, moved to where R[1:, 1:] of [u M] is read
             dgeqrf(W[:, 1:], overwrite_a=True)
             R = W[:r, 1:].copy()
@@ -232,7 +237,7 @@ def _line_distance(name: str, c: dict, tau: str, rows: int, m: int, matrix: str,
             if spilled[0]:
                 spill.array[...] = 0.0
                 spilled[0] = False
-    return Rows(name, SOC, 1 + r, terms, fill, _epigraph(c_tau))
+    return Rows(name, SOC, 1 + r, terms, fill, _epigraph(c_tau), consumes=True)
 
 
 def _epigraph(column: slice):
@@ -244,12 +249,12 @@ def _epigraph(column: slice):
 
 def pose_line(s: Structure, c: dict) -> Rows:
     """(3.20): ‖A_{e_c} G d‖ ≤ τ_c, the camera's distance to its straight line."""
-    return _line_distance('pose_line', c, 'tau_c', 6, s.m, 'C', 0)
+    return _line_distance('pose_line', c, 'tau_c', 'C', s.m, 0)
 
 
 def image_line(s: Structure, c: dict) -> Rows:
     """(3.21): ‖A_{e_s} L d‖ ≤ τ_s, the features' distance to their straight lines."""
-    return _line_distance('image_line', c, 'tau_s', 2 * s.n_points, s.m, 'S', 1)
+    return _line_distance('image_line', c, 'tau_s', 'S', s.m, 1)
 
 
 def interaction_error(s: Structure, c: dict) -> Optional[Rows]:
@@ -413,20 +418,21 @@ class ConeProgram:
     def __init__(self, structure: Structure, label: str = 'SOCO'):
         s = self.structure = structure
         self.label = label
-        c = self.columns = columns(s)
+        c = self.columns = layout(s)
         blocks = [rows for rows in (build(s, c) for build in ROWS) if rows is not None]
-        n_rows, n_cols = sum(rows.size for rows in blocks), max(part.stop for part in c.values())
+        n_rows = sum(rows.size for rows in blocks)
+        n_cols = max(part.stop for part in c.values() if isinstance(part, slice))
         self.shape = (n_rows, n_cols)
         self._flat = self._allocate(blocks)
         self.A = self._flat[:n_rows * n_cols].reshape(self.shape, order='F')
         self.b, self.q = np.zeros(n_rows), np.zeros(n_cols)
-        entries, self.rows, self.fills, self.cones, start = [], {}, [], [], 0
+        entries, self.rows, fills, self.cones, start = [], {}, [], [], 0
         for rows in blocks:
             entries += [self._entries(term, start) for term in rows.terms]
             view = (self.A[start:start + rows.size], self.b[start:start + rows.size])
             if rows.constant is not None:
                 rows.constant(view[0])
-            self.fills.append((rows.fill,) + view)
+            fills.append((rows.consumes, rows.fill) + view)
             self.rows[rows.name] = slice(start, start + rows.size)
             if rows.cone == NONNEGATIVE and self.cones and isinstance(self.cones[-1], int):
                 self.cones[-1] += rows.size            # consecutive nonnegative blocks: one cone
@@ -436,6 +442,7 @@ class ConeProgram:
             start += rows.size
         self.cones = [clarabel.NonnegativeConeT(cone) if isinstance(cone, int) else cone
                       for cone in self.cones]
+        self.fills = [fill[1:] for fill in sorted(fills, key=lambda fill: fill[0])]   # consumers last
         row, col, position = (np.concatenate(part) for part in zip(*entries))
         order = np.lexsort((row, col))                              # CSC: by column, then row
         if len(np.unique(col * n_rows + row)) != len(row):
@@ -443,7 +450,7 @@ class ConeProgram:
         self.index, self.indices = position[order], row[order].astype(np.int64)
         self.indptr = np.searchsorted(col[order], np.arange(n_cols + 1)).astype(np.int64)
         self.data = np.empty(len(self.index))
-        self.C, self.S = np.zeros((6, s.m + 1), order='F'), np.zeros((2 * s.n_points, s.m + 1), order='F')
+        self.C, self.S = c['C'].array, c['S'].array
         self.GH, self.LH = self.C[:, 1:], self.S[:, 1:]
         self._selection = None if s.free is None else np.eye(6)[:, list(s.free)]
         self.P = sparse.csc_matrix((n_cols, n_cols))
@@ -453,8 +460,8 @@ class ConeProgram:
 
     def _allocate(self, blocks) -> np.ndarray:
         """The gather buffer: A (Fortran order), then every Work of the blocks' terms (views into it)."""
-        works = list({id(term.source[0]): term.source[0] for rows in blocks for term in rows.terms
-                      if term.source}.values())
+        works = list({id(work): work for work in [self.columns['C'], self.columns['S']] + [
+            term.source[0] for rows in blocks for term in rows.terms if term.source]}.values())
         offset = self.shape[0] * self.shape[1]
         flat = np.zeros(offset + sum(w.shape[0] * w.shape[1] for w in works))
         for work in works:

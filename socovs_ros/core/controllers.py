@@ -25,7 +25,7 @@ import numpy as np
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError, SingularOrientationError
 from socovs_ros.core.robot import RobotModel, damped_least_squares, joint_box, scale_into_box, singular_values
-from socovs_ros.core.servo import ControllerConfig, ControlOutput, ServoGoal, ServoMeasurement
+from socovs_ros.core.servo import ControllerConfig, ControlOutput, ControlStatus, ServoGoal, ServoMeasurement
 
 #: A pose whose rotation block is further than this from orthonormal (max |RᵀR - I|) is rejected.
 ROTATION_TOLERANCE = 1e-6
@@ -116,16 +116,18 @@ class VisualServoController:
                 twist, iterations = self._twist(*self._check_measurement(m))
                 twist = np.asarray(twist, dtype=float).reshape(6).tolist()
                 if not all(map(math.isfinite, twist)):
-                    raise ControlFailure('solver_failed', 'the controller produced a non-finite twist')
-                out = ControlOutput(self._limit(twist), 'ok', '', 0.0, int(iterations))
+                    raise ControlFailure(ControlStatus.SOLVER_FAILED,
+                                         'the controller produced a non-finite twist')
+                out = ControlOutput(self._limit(twist), ControlStatus.OK, '', 0.0, int(iterations))
         except BadInput as exc:
-            out = ControlOutput.stop('bad_input', str(exc))
+            out = ControlOutput.stop(ControlStatus.BAD_INPUT, str(exc))
         except SingularOrientationError as exc:
-            out = ControlOutput.stop('singular', str(exc))
+            out = ControlOutput.stop(ControlStatus.SINGULAR, str(exc))
         except ControlFailure as exc:
             out = ControlOutput.stop(exc.status, exc.reason)
         except Exception as exc:  # a control loop must get an answer: report, never raise
-            out = ControlOutput.stop('solver_failed', f'internal error: {type(exc).__name__}: {exc}')
+            out = ControlOutput.stop(ControlStatus.SOLVER_FAILED,
+                                     f'internal error: {type(exc).__name__}: {exc}')
         if self._joint_space and out.joint_velocities is None:
             out.joint_velocities = np.zeros(self.robot.n)
         out.solve_time_us = (time.perf_counter() - start) * 1e6
@@ -146,7 +148,7 @@ class VisualServoController:
         if outward.size:
             j = int(outward[0])
             joint = self.robot.joints[j]
-            raise ControlFailure('joint_limit', f'joint {joint.name} would pass its range '
+            raise ControlFailure(ControlStatus.JOINT_LIMIT, f'joint {joint.name} would pass its range '
                                  f'[{joint.lower:g}, {joint.upper:g}] less the margin '
                                  f'{self.config.joint_limit_margin:g} (at {q[j]:.4f})')
         return qdot, iterations
@@ -158,13 +160,14 @@ class VisualServoController:
         J = robot.camera_jacobian(q, pose=False)[1]
         sv = singular_values(J)
         if not sv[-1] > SINGULAR_JACOBIAN * sv[0]:
-            raise ControlFailure('singular_jacobian', f'the camera Jacobian is singular at q = '
+            raise ControlFailure(ControlStatus.SINGULAR_JACOBIAN, f'the camera Jacobian is singular at q = '
                                  f'{np.round(q, 4).tolist()} (σ_min/σ_max = {sv[-1] / sv[0]:.1e})')
         lower, upper = joint_box(robot, q, config.dt + self.joint_delay_s, config.joint_limit_margin)
         qdot, iterations = self._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
         qdot = np.asarray(qdot, dtype=float).reshape(robot.n)
         if not _all_finite(qdot):
-            raise ControlFailure('solver_failed', 'the controller produced a non-finite joint velocity')
+            raise ControlFailure(ControlStatus.SOLVER_FAILED,
+                                 'the controller produced a non-finite joint velocity')
         # inside the camera velocity box (uniformly, the direction kept), then exactly inside the joint box
         twist = J @ qdot
         scale = _box_scale(twist.tolist(), *self._box) if self._twist_limited else 1.0
@@ -172,7 +175,7 @@ class VisualServoController:
         if scale < 1.0 or not inside_box(values, lower, upper):
             qdot = np.array([min(max(v * scale, lo), hi) + 0.0 for v, lo, hi in zip(values, lower, upper)])
             twist = J @ qdot
-        return ControlOutput(twist, 'ok', '', 0.0, int(iterations), qdot)
+        return ControlOutput(twist, ControlStatus.OK, '', 0.0, int(iterations), qdot)
 
     def _check_space(self, config: ControllerConfig) -> ControllerConfig:
         if config.space == 'joint' and self.robot is None:

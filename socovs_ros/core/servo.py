@@ -5,6 +5,7 @@ Units: features in (undistorted) pixels, depths in metres, poses as 4x4 transfor
 twists [v, ω] in the camera optical frame in m/s and rad/s; joint positions and velocities in the
 robot model's joint order, rad (m for prismatic joints) and rad/s.
 """
+import enum
 from dataclasses import dataclass, field, replace
 from typing import Optional, Tuple
 
@@ -18,10 +19,22 @@ METHODS = ('soco', 'ibvs', 'pbvs')
 PBVS_ROTATIONS = ('rpy', 'theta_u')
 #: 'camera': the controller plans the camera twist; 'joint': the joint velocity of a robot model
 SPACES = ('camera', 'joint')
-#: Outcomes of one controller tick. Anything but 'ok' comes with a zero twist (and zero joint velocity).
-#: 'singular_jacobian' and 'joint_limit' occur in joint space only.
-CONTROL_STATUSES = ('ok', 'solver_failed', 'infeasible', 'singular', 'bad_input', 'singular_jacobian',
-                    'joint_limit')
+
+
+class ControlStatus(enum.StrEnum):
+    """Outcomes of one controller tick (the value is the name reported). Anything but OK comes with a zero
+    twist (and zero joint velocity); SINGULAR_JACOBIAN and JOINT_LIMIT occur in joint space only."""
+
+    OK = 'ok'
+    SOLVER_FAILED = 'solver_failed'
+    INFEASIBLE = 'infeasible'
+    SINGULAR = 'singular'
+    BAD_INPUT = 'bad_input'
+    SINGULAR_JACOBIAN = 'singular_jacobian'
+    JOINT_LIMIT = 'joint_limit'
+
+
+CONTROL_STATUSES = tuple(ControlStatus)
 AXIS_NAMES = ('vx', 'vy', 'vz', 'wx', 'wy', 'wz')
 
 
@@ -133,7 +146,7 @@ class ControlOutput:
     """
 
     twist: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    status: str = 'ok'
+    status: ControlStatus = ControlStatus.OK
     reason: str = ''
     solve_time_us: float = 0.0
     iterations: int = 0
@@ -143,7 +156,7 @@ class ControlOutput:
 
     @classmethod
     def stop(cls, status: str, reason: str, solve_time_us: float = 0.0) -> 'ControlOutput':
-        """Zero twist with a status other than 'ok'."""
+        """Zero twist with a status other than OK."""
         return cls(np.zeros(6), status, reason, solve_time_us, 0)
 
 

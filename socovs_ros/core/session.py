@@ -34,7 +34,7 @@ from socovs_ros.core.metrics import pose_errors
 from socovs_ros.core.plausibility import JointStateGate, MeasurementGate
 from socovs_ros.core.pose import invert_transform, transform_points, twist_adjoint
 from socovs_ros.core.robot import RobotModel, scale_into_box
-from socovs_ros.core.servo import ServoMeasurement
+from socovs_ros.core.servo import ControlStatus, ServoMeasurement
 from socovs_ros.core.settings import Settings
 from socovs_ros.core.supervisor import Decision, ServoState, ServoSupervisor, TickInputs
 
@@ -319,7 +319,7 @@ class ServoSession:
         previous = self.supervisor.state
         decision = self.supervisor.step(inputs, self._law(self.controller, now), fallback)
         self.changed = decision.state != previous
-        if decision.state != ServoState.SERVOING or decision.control_status != 'ok':
+        if decision.state != ServoState.SERVOING or decision.control_status != ControlStatus.OK:
             record_stop = getattr(self.controller, 'record_stop', None)
             if record_stop is not None:   # its latency prediction must know the arm got zero (or IBVS)
                 record_stop()

@@ -26,6 +26,7 @@ violated), joint_limits_violated, max_joint_speed_ratio (largest |q̇|/limit), m
 EXECUTED twist in the controller's own linear model: error_cone_violations (ticks above λ + CONE_SLACK)
 and max_error_cone_excess (largest ratio - λ).
 """
+import enum
 from dataclasses import dataclass, field
 from typing import Callable, List, Optional
 
@@ -36,7 +37,7 @@ from socovs_ros.core.metrics import pose_errors, trajectory_metrics
 from socovs_ros.core.pose import integrate_twist, invert_transform, points_in_frame
 from socovs_ros.core.robot import damped_least_squares, joint_margins, scale_into_box
 from socovs_ros.core.scenario import Scenario
-from socovs_ros.core.servo import METHODS, ServoMeasurement
+from socovs_ros.core.servo import METHODS, ControlStatus, ServoMeasurement
 from socovs_ros.core.session import ServoSession
 from socovs_ros.core.settings import scenario_settings
 from socovs_ros.core.supervisor import ServoState
@@ -44,8 +45,22 @@ from socovs_ros.core.trajectory import Trajectory
 from socovs_ros.core.uncertainty import delay_pieces
 from socovs_ros.core.errors import ConfigError
 
-STATUSES = ('converged', 'max_steps', 'features_lost', 'behind_camera', 'diverged', 'pose_failed',
-            'solver_failed', 'joint_limit', 'lost')
+
+class RunStatus(enum.StrEnum):
+    """How a simulated run ended (the value is the name in --json and the sweeps)."""
+
+    CONVERGED = 'converged'
+    MAX_STEPS = 'max_steps'
+    FEATURES_LOST = 'features_lost'
+    BEHIND_CAMERA = 'behind_camera'
+    DIVERGED = 'diverged'
+    POSE_FAILED = 'pose_failed'
+    SOLVER_FAILED = 'solver_failed'
+    JOINT_LIMIT = 'joint_limit'
+    LOST = 'lost'
+
+
+STATUSES = tuple(RunStatus)
 #: the camera has diverged when its distance to the target centroid exceeds this many times its start value
 DIVERGENCE_FACTOR = 20.0
 #: a tick that is not servoing holds the camera (zero command, as the ROS node does); this many in a row stop
@@ -142,7 +157,7 @@ class _Run:
         self.start_distance = np.linalg.norm(self.T[:3, 3] - points.mean(axis=0))
         self.poses, self.features, self.twists, self.solve_times, self.statuses = [], [], [], [], []
         self.issued, self.joints, self.joint_speeds, self.mismatches, self.cone_ratios = [], [], [], [], []
-        self.status, self.reason = 'max_steps', f'not converged after {scenario.max_steps} ticks'
+        self.status, self.reason = RunStatus.MAX_STEPS, f'not converged after {scenario.max_steps} ticks'
         self.stopped_in_a_row = self.held_in_a_row = 0
 
     def project(self, T_target_camera):
@@ -157,7 +172,7 @@ class _Run:
         noisy = uv_true + self.rng.uniform(-noise_px, noise_px, uv_true.shape) if noise_px > 0 else uv_true
         return undistort_pixels(self.scenario.controller_camera, noisy)
 
-    def _stop(self, status: str, reason: str) -> bool:
+    def _stop(self, status: RunStatus, reason: str) -> bool:
         self.status, self.reason = status, reason
         return True
 
@@ -165,7 +180,8 @@ class _Run:
         """Record the true state of this sample; True (with the status) when the run ends at it."""
         uv, _ = self.project(self.T)
         if uv is None:
-            return self._stop('behind_camera', f'a target point went behind the camera at tick {step}')
+            return self._stop(RunStatus.BEHIND_CAMERA,
+                              f'a target point went behind the camera at tick {step}')
         s, robot = self.scenario, self.scenario.robot
         self.poses.append(self.T)
         self.features.append(uv)
@@ -176,17 +192,18 @@ class _Run:
             self.joint_speeds.append(np.zeros(robot.model.n))
             margins = joint_margins(robot.model, self.q)
             if np.any(margins < 0.0):
-                return self._stop('joint_limit', f'joint {robot.model.joint_names[int(np.argmin(margins))]} '
-                                                 f'passed its range at tick {step}')
+                joint = robot.model.joint_names[int(np.argmin(margins))]
+                return self._stop(RunStatus.JOINT_LIMIT, f'joint {joint} passed its range at tick {step}')
         width, height = s.camera.width, s.camera.height
         if np.any((uv[:, 0] < 0) | (uv[:, 0] > width) | (uv[:, 1] < 0) | (uv[:, 1] > height)):
-            return self._stop('features_lost', f'a point left the {width}x{height} image at tick {step}')
+            return self._stop(RunStatus.FEATURES_LOST,
+                              f'a point left the {width}x{height} image at tick {step}')
         distance = np.linalg.norm(self.T[:3, 3] - s.target_points.mean(axis=0))
         if distance > DIVERGENCE_FACTOR * self.start_distance:
-            return self._stop('diverged', f'the camera is over {DIVERGENCE_FACTOR:g}x its start distance '
-                                          'away')
+            return self._stop(RunStatus.DIVERGED,
+                              f'the camera is over {DIVERGENCE_FACTOR:g}x its start distance away')
         if converged(uv, self.desired_uv, self.T, s.desired_pose, s.convergence):
-            return self._stop('converged', f'all errors within the thresholds at tick {step}')
+            return self._stop(RunStatus.CONVERGED, f'all errors within the thresholds at tick {step}')
         return False
 
     def control(self, step: int) -> bool:
@@ -196,7 +213,7 @@ class _Run:
         estimate = self.estimate_pose(measured, s.target_points, s.controller_camera, self.previous)
         failure = _pose_failure(estimate)
         if failure:
-            return self._stop('pose_failed', f'pose estimation failed at tick {step}: {failure}')
+            return self._stop(RunStatus.POSE_FAILED, f'pose estimation failed at tick {step}: {failure}')
         self.previous = estimate.T_camera_target
         self.session.measure(t, measured, estimate.T_camera_target, t)
         if self.q is not None:
@@ -209,15 +226,14 @@ class _Run:
             self.solve_times.append(self.session.last.solve_time_us)
         self.held_in_a_row = self.held_in_a_row + 1 if decision.state == ServoState.CONVERGED else 0
         if self.held_in_a_row >= CONVERGED_HOLD_TICKS:
-            return self._stop('converged', f'the loop held the arm converged on its measurements for '
-                                           f'{CONVERGED_HOLD_TICKS} ticks at tick {step}')
+            return self._stop(RunStatus.CONVERGED, f'the loop held the arm converged on its measurements '
+                                                   f'for {CONVERGED_HOLD_TICKS} ticks at tick {step}')
         holding = decision.state in (ServoState.SERVOING, ServoState.CONVERGED)
         self.stopped_in_a_row = 0 if holding else self.stopped_in_a_row + 1
         if self.stopped_in_a_row >= MAX_FAILED_TICKS:
-            status = decision.control_status or decision.state.value
-            return self._stop('joint_limit' if status == 'joint_limit' else
-                              'lost' if decision.state == ServoState.LOST else 'solver_failed',
-                              f'{decision.state.value}: {decision.reason} at tick {step}')
+            status = (RunStatus.JOINT_LIMIT if decision.control_status == ControlStatus.JOINT_LIMIT else
+                      RunStatus.LOST if decision.state == ServoState.LOST else RunStatus.SOLVER_FAILED)
+            return self._stop(status, f'{decision.state.value}: {decision.reason} at tick {step}')
         return False
 
     def execute(self, step: int) -> None:
@@ -235,7 +251,8 @@ class _Run:
         self.q, self.T = _move_arm(s.robot, self.q, planned, qdot, s.dt, self.joint_speeds, self.twists,
                                    self.mismatches)
         controller = self.session.controller
-        if servoing and self.decision.control_status == 'ok' and hasattr(controller, 'error_cone_ratio'):
+        if servoing and self.decision.control_status == ControlStatus.OK and \
+                hasattr(controller, 'error_cone_ratio'):
             ratio = controller.error_cone_ratio(self.measurement, self.twists[-1])
             if ratio is not None:
                 self.cone_ratios.append(ratio - self.config.error_reduction_rate)

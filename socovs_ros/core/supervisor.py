@@ -25,12 +25,13 @@ from typing import Callable, Optional, Tuple
 import numpy as np
 
 from socovs_ros.core.clock import age_problem
+from socovs_ros.core.servo import ControlStatus
 
 #: Once converged, servoing resumes only when the feature error exceeds this many times the threshold.
 RESUME_FACTOR = 2.0
 
 
-class ServoState(str, enum.Enum):
+class ServoState(enum.StrEnum):
     """The servo states; the value is the name the node reports."""
 
     DISABLED = 'disabled'
@@ -91,7 +92,7 @@ class Decision:
     control_status: str = ''     # the control law's status of this tick ('' when it did not run)
 
 
-#: The control law of one tick: () -> (status, reason, command values). status 'ok' means move.
+#: The control law of one tick: () -> (status, reason, command values). Status OK means move.
 ControlLaw = Callable[[], Tuple[str, str, np.ndarray]]
 
 
@@ -128,11 +129,11 @@ class ServoSupervisor:
         if self._converged(inputs.errors):
             return Decision(ServoState.CONVERGED, '', self.zero())
         status, reason, values = _answer(control)
-        if status == 'ok':     # the reason may note a reduced rate (the fastest feasible decrease)
+        if status == ControlStatus.OK:  # the reason may note a reduced rate (the fastest feasible decrease)
             return Decision(ServoState.SERVOING, reason, Command(values), status)
         if fallback is not None:
             fallback_status, fallback_reason, fallback_values = _answer(fallback)
-            if fallback_status == 'ok':
+            if fallback_status == ControlStatus.OK:
                 return Decision(ServoState.SERVOING,
                                 f'fallback to ibvs after {status}: {reason} (the IBVS law does not enforce '
                                 'the visibility (3.22) and velocity (3.23) constraints of SOCO; the '
@@ -184,4 +185,4 @@ def _answer(law: ControlLaw):
     try:
         return law()
     except Exception as exc:  # a control loop must get an answer
-        return 'solver_failed', f'internal error: {type(exc).__name__}: {exc}', None
+        return ControlStatus.SOLVER_FAILED, f'internal error: {type(exc).__name__}: {exc}', None

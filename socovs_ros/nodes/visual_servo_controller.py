@@ -37,7 +37,7 @@ from socovs_ros.core.robot import RobotModel
 from socovs_ros.core.schema import CONTROLLER
 from socovs_ros.core.session import ServoSession
 from socovs_ros.core.settings import Settings, build_settings, pose_parameter
-from socovs_ros.core.supervisor import Decision
+from socovs_ros.core.supervisor import Decision, ServoState
 from socovs_ros.nodes.conversions import (DESCRIPTION_QOS, RECORD_QOS, CameraInfoReader, InputGuard,
                                           MalformedMessage, check_stamp, diagnostic, diagnostic_values,
                                           joint_positions_from_msg, points_from_polygon, seconds_to_stamp,
@@ -266,7 +266,7 @@ class VisualServoControllerNode(Node):
 
     def _report(self, decision: Decision, now: float, published) -> None:
         state, reason, m = decision.state, decision.reason, self.session.measurement
-        if self.session.changed and state.value in ('lost', 'fault'):
+        if self.session.changed and state in (ServoState.LOST, ServoState.FAULT):
             self.get_logger().warning(f'{state.value}: {reason}')
         answered = published is not None
         values = {**self.session.status_values(decision),

@@ -5,11 +5,13 @@ The nodes declare these (socovs_ros.nodes.parameters turns a `Spec` into a ROS P
 validate live changes with them, and refuse a parameters file key that no table declares, naming the
 nearest known key. The rules that tie keys together live in core.settings (the controller's).
 """
+import difflib
 from dataclasses import dataclass
-from typing import Any, Optional, Tuple
+from typing import Any, Iterable, Optional, Tuple
 
+from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.interaction import DEPTH_MODES
-from socovs_ros.core.servo import METHODS, PBVS_ROTATIONS, SPACES
+from socovs_ros.core.servo import AXIS_NAMES, METHODS, PBVS_ROTATIONS, SPACES
 
 #: The default of a double-array parameter that is unset at start (declared with that type, no value).
 ARRAY = 'double_array'
@@ -119,3 +121,56 @@ CONTROLLER = (
     Spec('max_joint_speed', ARRAY, 'joint space: per-joint speed bound (rad/s) that a robot_description '
          'may not exceed; unset or []: the first model\'s own limits (a later model may not be faster)'),
 )
+
+#: feature_tracker
+TRACKER = (
+    Spec('scenario', '', "scenario file or case name (config/cases) whose target is tracked", read_only=True),
+    Spec('target_file', '', 'target model file (points, dot diameters, polarity); replaces the scenario\'s',
+         read_only=True),
+    Spec('initial_pose_hint', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_target_camera '
+         'roughly at start-up, to order dots of identical sizes (the operator\'s initialisation); '
+         'unset: none',
+         read_only=True),
+    Spec('max_image_age', 0.5, 'images older than this (s, by header stamp) are dropped', (0.001, 60.0)),
+    Spec('prior_timeout', 2.0, 'the initial_pose_hint (after start-up) and the last good pose (after it was '
+         'measured) order the dots only this long (s); later the dots are detected from scratch',
+         (0.0, 60.0)),
+)
+
+#: mock_camera_robot
+MOCK = (
+    Spec('scenario', '', 'scenario file or case name (config/cases): cameras, target, initial pose',
+         read_only=True),
+    Spec('fps', 30.0, 'camera frame rate (Hz)', (1.0, 1000.0)),
+    Spec('command_timeout', 0.1, 'the arm stops when the newest command is older than this (s)',
+         (0.001, 10.0)),
+    Spec('command_latency', 0.0, 'each command takes effect this long after it arrives (s)', (0.0, 5.0)),
+    Spec('ignored_axis', '', "a camera twist axis the arm cannot move (5-DOF); '': none",
+         choices=('',) + AXIS_NAMES),
+    Spec('noise_sigma', 0.0, 'Gaussian image noise (grey levels) of the rendered images', (0.0, 100.0)),
+    Spec('camera_frame', 'camera_optical_frame', 'frame_id of the image and camera_info', read_only=True),
+    Spec('target_frame', 'target', 'frame_id of ~/camera_pose', read_only=True),
+    Spec('twist_topic', 'servo_node/delta_twist_cmds', 'input topic of the twist', read_only=True),
+    Spec('robot_description_file', '', "arm: URDF file replacing the scenario robot section's model ('': "
+         "the section's)", read_only=True),
+    Spec('joint_controller', 'forward_velocity_controller',
+         'arm: the JointGroupVelocityController name; joint velocities on <name>/commands', read_only=True),
+)
+
+#: Every node's table, by node name (the parameter reference and the unknown-key check read these).
+TABLES = {'visual_servo_controller': CONTROLLER, 'feature_tracker': TRACKER, 'mock_camera_robot': MOCK}
+
+#: Parameters that rclpy itself declares or reads (and their prefixes).
+ROS_BUILTIN = ('use_sim_time', 'start_type_description_service', 'qos_overrides.')
+
+
+def check_known(keys: Iterable[str], own: Iterable[str]) -> None:
+    """ConfigError for the first key that no node of the package declares (a misspelling), naming the
+    nearest known key; keys of the other nodes pass (a /** section of a parameters file is shared)."""
+    known = set(own) | {s.name for specs in TABLES.values() for s in specs}
+    for key in keys:
+        if key in known or key.startswith(ROS_BUILTIN):
+            continue
+        nearest = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.5)
+        hint = f'; did you mean {nearest[0]!r}?' if nearest else ''
+        raise ConfigError(f'unknown parameter {key!r}{hint}')

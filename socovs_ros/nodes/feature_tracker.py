@@ -27,16 +27,16 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from socovs_ros.core.pose import invert_transform
+from socovs_ros.core.schema import TRACKER
+from socovs_ros.core.settings import pose_parameter
 from socovs_ros.nodes.conversions import (RECORD_QOS, CameraInfoReader, InputGuard, MalformedMessage,
                                           check_stamp, diagnostic, diagnostic_values, polygon_from_points,
                                           pose_msg_from_transform)
-from socovs_ros.core.settings import pose_parameter
-from socovs_ros.nodes.parameters import LiveParameters, Spec, declare
+from socovs_ros.nodes.parameters import LiveParameters, declare
 from socovs_ros.nodes.runtime import run
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.vision.encodings import ENCODINGS, ImageFormatError, image_from_buffer
@@ -46,20 +46,6 @@ from socovs_ros.vision.tracker import DotTracker
 OUTPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_PERIOD_S = 1.0
 
-SPECS = (
-    Spec('scenario', '', "scenario file or case name (config/cases) whose target is tracked", read_only=True),
-    Spec('target_file', '', 'target model file (points, dot diameters, polarity); replaces the scenario\'s',
-         read_only=True),
-    Spec('initial_pose_hint', Parameter.Type.DOUBLE_ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_target_camera '
-         'roughly at start-up, to order dots of identical sizes (the operator\'s initialisation); '
-         'unset: none',
-         read_only=True),
-    Spec('max_image_age', 0.5, 'images older than this (s, by header stamp) are dropped', (0.001, 60.0)),
-    Spec('prior_timeout', 2.0, 'the initial_pose_hint (after start-up) and the last good pose (after it was '
-         'measured) order the dots only this long (s); later the dots are detected from scratch',
-         (0.0, 60.0)),
-)
-
 
 class FeatureTrackerNode(Node):
     NAME = 'feature_tracker'
@@ -67,12 +53,12 @@ class FeatureTrackerNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__(self.NAME, **node_kwargs)
         self.guard = InputGuard(self.get_logger())
-        fixed = declare(self, [s for s in SPECS if s.read_only])
+        fixed = declare(self, [s for s in TRACKER if s.read_only])
         self.target, _ = dot_target(fixed['scenario'], fixed['target_file'])
         hint = pose_parameter(fixed['initial_pose_hint'], 'initial_pose_hint')
         self.hint = None if hint is None else invert_transform(hint)      # T_camera_target
         self.started = self._now()
-        self.params = LiveParameters(self, [s for s in SPECS if not s.read_only], dict, lambda values: None)
+        self.params = LiveParameters(self, [s for s in TRACKER if not s.read_only], dict, lambda values: None)
         self.camera_info = CameraInfoReader()
         self.tracker, self.session = None, None
         self.counts = {'images': 0, 'ok': 0}

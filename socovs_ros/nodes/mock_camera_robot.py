@@ -36,7 +36,8 @@ from socovs_ros.core.servo import AXIS_NAMES
 from socovs_ros.nodes.conversions import (DESCRIPTION_QOS, RECORD_QOS, InputGuard, MalformedMessage,
                                           camera_to_msg, image_to_msg, pose_msg_from_transform,
                                           twist_from_msg)
-from socovs_ros.nodes.parameters import LiveParameters, Spec, declare
+from socovs_ros.core.schema import MOCK
+from socovs_ros.nodes.parameters import LiveParameters, declare
 from socovs_ros.nodes.runtime import run
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.vision.renderer import RenderOptions, render_target
@@ -44,25 +45,6 @@ from socovs_ros.vision.renderer import RenderOptions, render_target
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: a twist command on the arm is re-evaluated (damped least squares at the current q) this often, s
 ARM_STEP = 0.002
-
-SPECS = (
-    Spec('scenario', '', 'scenario file or case name (config/cases): cameras, target, initial pose',
-         read_only=True),
-    Spec('fps', 30.0, 'camera frame rate (Hz)', (1.0, 1000.0)),
-    Spec('command_timeout', 0.1, 'the arm stops when the newest command is older than this (s)',
-         (0.001, 10.0)),
-    Spec('command_latency', 0.0, 'each command takes effect this long after it arrives (s)', (0.0, 5.0)),
-    Spec('ignored_axis', '', "a camera twist axis the arm cannot move (5-DOF); '': none",
-         choices=('',) + AXIS_NAMES),
-    Spec('noise_sigma', 0.0, 'Gaussian image noise (grey levels) of the rendered images', (0.0, 100.0)),
-    Spec('camera_frame', 'camera_optical_frame', 'frame_id of the image and camera_info', read_only=True),
-    Spec('target_frame', 'target', 'frame_id of ~/camera_pose', read_only=True),
-    Spec('twist_topic', 'servo_node/delta_twist_cmds', 'input topic of the twist', read_only=True),
-    Spec('robot_description_file', '', "arm: URDF file replacing the scenario robot section's model ('': "
-         "the section's)", read_only=True),
-    Spec('joint_controller', 'forward_velocity_controller',
-         'arm: the JointGroupVelocityController name; joint velocities on <name>/commands', read_only=True),
-)
 
 
 class TwistIntegrator:
@@ -170,7 +152,7 @@ class MockCameraRobotNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__(self.NAME, **node_kwargs)
         self.guard = InputGuard(self.get_logger())
-        fixed = declare(self, [s for s in SPECS if s.read_only])
+        fixed = declare(self, [s for s in MOCK if s.read_only])
         if not fixed['scenario']:
             raise ConfigError('scenario: required (a scenario file or a case name such as case1_general)')
         self.target, self.scenario = dot_target(fixed['scenario'], '')
@@ -186,7 +168,7 @@ class MockCameraRobotNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, '~/camera_pose', RECORD_QOS)
         self.create_subscription(TwistStamped, fixed['twist_topic'], self._on_twist, COMMAND_QOS)
         self.timer = None
-        self.params = LiveParameters(self, [s for s in SPECS if not s.read_only], dict, self._apply)
+        self.params = LiveParameters(self, [s for s in MOCK if not s.read_only], dict, self._apply)
         self._apply(self.params.settings)
 
     def _start_arm(self, fixed: dict) -> None:

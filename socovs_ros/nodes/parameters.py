@@ -13,7 +13,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.schema import ARRAY, Spec
+from socovs_ros.core.schema import ARRAY, Spec, check_known
 
 
 def descriptor(spec: Spec) -> ParameterDescriptor:
@@ -83,7 +83,8 @@ class LiveParameters:
 
 
 def declare(node, specs: Sequence[Spec]) -> Dict[str, Any]:
-    """Declare the parameters (overrides from --ros-args apply); name -> value, ConfigError if one is bad."""
+    """Declare the parameters (overrides from --ros-args apply); name -> value, ConfigError if one is bad
+    or an override names a parameter no node declares (rclpy would ignore it silently)."""
     try:
         declared = node.declare_parameters('', [(s.name, ros_default(s), descriptor(s)) for s in specs])
     except (InvalidParameterValueException, InvalidParameterTypeException) as error:
@@ -91,6 +92,8 @@ def declare(node, specs: Sequence[Spec]) -> Dict[str, Any]:
     values = {p.name: plain(p.value) for p in declared}
     for spec in specs:
         check_choice(spec, values[spec.name])
+    check_known(getattr(node, '_parameter_overrides', {}), [s.name for s in specs] +
+                [name for name in getattr(node, '_parameters', {})])
     return values
 
 

@@ -27,13 +27,14 @@ EXECUTED twist in the controller's own linear model: error_cone_violations (tick
 and max_error_cone_excess (largest ratio - λ).
 """
 import enum
+import math
 from dataclasses import dataclass, field
 from typing import Callable, List, Optional
 
 import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
-from socovs_ros.core.metrics import pose_errors, trajectory_metrics
+from socovs_ros.core.metrics import image_margins_px, past_bounds_px, pose_errors, trajectory_metrics
 from socovs_ros.core.pose import integrate_twist, invert_transform, points_in_frame
 from socovs_ros.core.robot import damped_least_squares, joint_margins, scale_into_box
 from socovs_ros.core.scenario import Scenario
@@ -69,6 +70,9 @@ MAX_FAILED_TICKS = 5
 #: the loop has converged when its session holds the arm converged this many ticks in a row (a noisy
 #: measurement inside the thresholds alone is not enough: the next one leaves them and servoing resumes)
 CONVERGED_HOLD_TICKS = 20
+#: the true image points are sampled this many times inside every tick of executed motion
+#: (min_bounds_margin_px: the continuous margin, not only the ticks' ends)
+MARGIN_SAMPLES = 10
 #: an executed twist violates the error cone (3.17) when its ratio exceeds λ by more than this (the
 #: solver's own tolerance on SOCO's planned twist is about 1e-7)
 CONE_SLACK = 1e-5
@@ -159,6 +163,8 @@ class _Run:
         self.issued, self.joints, self.joint_speeds, self.mismatches, self.cone_ratios = [], [], [], [], []
         self.status, self.reason = RunStatus.MAX_STEPS, f'not converged after {scenario.max_steps} ticks'
         self.stopped_in_a_row = self.held_in_a_row = 0
+        self.min_margin = math.inf
+        self._sample_margin(self.T)
 
     def project(self, T_target_camera):
         """True pixels (with the true camera's distortion) and depths of the target points."""
@@ -243,19 +249,38 @@ class _Run:
             self.twists[-1] = np.asarray(command, dtype=float)
             self.issued.append(self.twists[-1])   # the commands acting in [t_k, t_k+1) after s.latency_s
             for j, seconds in delay_pieces(step, s.latency_s, s.dt, 0.0, s.dt):
-                self.T = integrate_twist(self.T, self.issued[j] if j >= 0 else np.zeros(6), seconds)
+                twist = self.issued[j] if j >= 0 else np.zeros(6)
+                pieces = max(1, math.ceil(MARGIN_SAMPLES * seconds / s.dt - 1e-9))
+                for _ in range(pieces):          # the true points along the motion, not only at its end
+                    self.T = integrate_twist(self.T, twist, seconds / pieces)
+                    self._sample_margin(self.T)
             return
         servoing = self.decision.state == ServoState.SERVOING
         planned = self.session.last.camera_twist if servoing else np.zeros(6)
         qdot = command if self.config.space == 'joint' else None
+        q = self.q
         self.q, self.T = _move_arm(s.robot, self.q, planned, qdot, s.dt, self.joint_speeds, self.twists,
                                    self.mismatches)
+        for k in range(1, MARGIN_SAMPLES + 1):   # q̇ is held over the tick: q(t) = q + q̇ t
+            self._sample_margin(s.robot.camera_pose(q + self.joint_speeds[-1] * (k * s.dt / MARGIN_SAMPLES)))
         controller = self.session.controller
         if servoing and self.decision.control_status == ControlStatus.OK and \
                 hasattr(controller, 'error_cone_ratio'):
             ratio = controller.error_cone_ratio(self.measurement, self.twists[-1])
             if ratio is not None:
                 self.cone_ratios.append(ratio - self.config.error_reduction_rate)
+
+    def _sample_margin(self, T_target_camera) -> None:
+        """The smallest signed distance of the true image points to the bounds (3.22), or the image
+        borders without bounds, over every sample so far (negative: outside)."""
+        uv, _ = self.project(T_target_camera)
+        if uv is None:
+            self.min_margin = -math.inf
+            return
+        bounds = self.scenario.image_bounds
+        margin = -past_bounds_px(uv, bounds) if bounds is not None else \
+            float(image_margins_px(uv, (self.scenario.camera.width, self.scenario.camera.height)).min())
+        self.min_margin = min(self.min_margin, margin)
 
     def result(self) -> SimulationResult:
         s = self.scenario
@@ -272,6 +297,7 @@ class _Run:
         result.metrics = {'name': s.name, 'method': self.config.method, 'status': self.status,
                           'reason': self.reason, 'steps': result.steps, 'alpha': result.alpha,
                           **trajectory_metrics(trajectory),
+                          'min_bounds_margin_px': self.min_margin,
                           'solve_time_us_median': _percentile(solve_times, 50),
                           'solve_time_us_p99': _percentile(solve_times, 99)}
         if s.robot is not None:

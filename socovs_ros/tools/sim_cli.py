@@ -57,6 +57,23 @@ def _arm_summary(m: dict) -> tuple:
             f'{m["max_joint_speed_ratio"]:.3f}, twist mismatch {100 * m["max_twist_mismatch"]:.2f}%{cone}',)
 
 
+def trajectory_record(result: SimulationResult) -> dict:
+    """The executed motion, one entry per tick, for anyone's own check of the margins: the twist (and q̇)
+    of an entry is what acted from its time to the next entry's."""
+    t = result.trajectory
+    ticks = []
+    for k, time in enumerate(t.times):
+        tick = {'time_s': float(time), 'T_target_camera': t.camera_poses[k].tolist(),
+                'executed_twist': t.twists[k].tolist(), 'image_points_px': t.features_px[k].tolist()}
+        if result.joint_positions is not None:
+            tick.update(joints=result.joint_positions[k].tolist(),
+                        joint_velocities=result.joint_velocities[k].tolist())
+        ticks.append(tick)
+    return {'name': result.metrics['name'], 'method': result.metrics['method'],
+            'image_bounds': None if t.image_bounds is None else list(t.image_bounds),
+            'image_size': list(t.image_size), 'ticks': ticks}
+
+
 def main(argv=None) -> int:
     parser = OneLineParser(prog='socovs-sim', description='Simulate one visual-servoing scenario.')
     parser.add_argument('scenario', help='scenario YAML file (see config/cases/)')
@@ -64,6 +81,9 @@ def main(argv=None) -> int:
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                         help='override a scenario field, e.g. controller.lambda=0.95 (repeatable)')
     parser.add_argument('--json', metavar='OUT', help='write the metrics as JSON')
+    parser.add_argument('--trajectory', metavar='OUT',
+                        help='write the executed motion tick by tick as JSON (time, true camera pose in the '
+                        'target frame, executed twist, joints, true image points)')
     parser.add_argument('--plot', metavar='DIR', help='write the paper-style figure (PNG) into DIR')
     args = parser.parse_args(argv)
     try:
@@ -78,6 +98,8 @@ def main(argv=None) -> int:
     try:
         if args.json:
             Path(args.json).write_text(json.dumps(result.metrics, indent=2) + '\n')
+        if args.trajectory:
+            Path(args.trajectory).write_text(json.dumps(trajectory_record(result)) + '\n')
         if args.plot:
             from socovs_ros.tools.plots import JointRecord, plot_trajectory
             title = f'{scenario.name} {result.metrics["method"]}'

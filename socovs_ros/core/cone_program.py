@@ -23,20 +23,27 @@ x back by σ), and the σ-scaled bounds are capped where (3.17) already implies 
 VISIBILITY_CAP, VELOCITY_CAP). Each second-order cone is QR-compressed: for the distance to the line
 through u, ‖A_u M x‖ = ‖R[1:, 1:] x‖ with [u M] = Q R (LAPACK dgeqrf in place, on Fortran work buffers).
 
-How it is built: a row function `f(structure, columns) -> Rows | None` returns one block of rows, its
+How it is built: a row function `f(structure, layout) -> Rows | None` returns one block of rows: its
 cone, the variables it touches with the shape of the entries it may set there (`Term`: the sparsity
-pattern, derived from the structure alone: dense, upper triangular, identity, T's own pattern), and
-`fill(A, b, tick)`, which writes the block's rows of a dense staging A (Fortran order) and of b for one
-tick. `ConeProgram` lays the blocks of ROWS out in order, derives the CSC pattern from their terms
-(entries of A outside it, e.g. LAPACK's Householder vectors under an R factor, are never read), and
-per tick gathers A's values through that pattern into a persistent Clarabel solver (`update`); one
-solve path: a tick the persistent solver does not solve is retried once on a fresh one, then
-'infeasible' or 'solver_failed' (ControlFailure).
+pattern, derived from the structure alone: dense, upper triangular, identity, T's own pattern; an entry
+may come from a `Work` buffer instead of A, e.g. an R factor where LAPACK left it), and `fill(A, b,
+tick)`, which writes the block's rows of a dense staging A (Fortran order) and of b for one tick.
+`layout` holds the variables' column slices and the tick's matrices C = [e_c  G Δt T], S = [e_s  L Δt T]
+(written by the program first; a block that factorises one in place says `consumes` and runs last).
+`ConeProgram` lays the blocks of ROWS out in order, derives the CSC pattern from their terms (entries
+of A outside it are never read), and per tick gathers the values through it into a persistent Clarabel
+solver (`update`). One solve path: a tick the persistent solver does not solve is retried once on a
+fresh one, then 'infeasible' or 'solver_failed' (ControlFailure).
 
 To add a constraint (issue #15: visibility along the whole motion, joint acceleration limits, a
 twist-acceleration box): write one row function here, with its equation in a one-line docstring,
 returning None when the structure does not use it, and append it to ROWS; a new variable is one
-line in `columns`, a new per-tick input one field of `Tick`. Nothing else changes.
+line in `layout`, a new per-tick input one field of `Tick`, a new structure switch one field of
+`Structure`. Nothing else changes; test_cone_program.expected_rows gets the equation written out once
+more, as its independent check. docs/cone_program.md has the design and the measurements.
+
+About 550 lines: the row table and the program that lays it out are one job (the pattern is the
+union of the rows' terms); split, each half would only be read with the other.
 """
 import math
 from dataclasses import dataclass
@@ -64,7 +71,7 @@ def clarabel_settings() -> clarabel.DefaultSettings:
     """Settings of every SOCO solve: quiet, presolve off (needed for in-place updates), equilibration
     and iterative refinement on (Clarabel fails on this problem without them), feasibility tolerance
     TOLERANCE, duality gap GAP_TOLERANCE (the optimum is degenerate, so a tighter gap only moves the
-    twist within the near-optimal set; docs/soco_solver.md has the measurements)."""
+    twist within the near-optimal set; docs/cone_program.md has the measurements)."""
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.presolve_enable = False

@@ -5,7 +5,8 @@ sequence of joints, each a fixed transform followed by a motion about (revolute)
 the joint's local z axis: every URDF axis is rotated onto z once, at load time, the rotation folded
 into the neighbouring fixed transforms, so a tick only computes cos/sin of each joint and composes
 3x4 transforms in plain float arithmetic (`_kinematics`: for 3x4 matrices, Python floats are about
-twice as fast as numpy's per-call overhead allows).
+twice as fast as numpy's per-call overhead allows; a fixed transform that only permutes axes costs no
+multiplication).
 
 Frames: `forward(q)` is T_base_tool, the tool being the tip link composed with `tool` (the hand-eye
 transform T_tip_camera of `with_tool`). The Jacobian maps q̇ to the tool twist [v, ω] expressed in
@@ -28,6 +29,8 @@ JOINT_KINDS = ('revolute', 'prismatic')
 #: URDF joint types this model accepts ('continuous' is a revolute joint without position limits)
 URDF_JOINT_TYPES = ('revolute', 'continuous', 'prismatic', 'fixed')
 DH_CONVENTIONS = ('standard', 'modified')
+#: the rotation of a fixed transform that is the identity (see _signed_permutation)
+_IDENTITY = ((0, 1.0), (1, 1.0), (2, 1.0))
 #: `damped_least_squares` damps when σ_min < DLS_THRESHOLD·σ_max (the classic variable damping)
 DLS_THRESHOLD = 1e-2
 
@@ -77,7 +80,8 @@ class RobotModel:
         self._limits = (self.lower.tolist(), self.upper.tolist(), self.velocity.tolist())
         fixed = [tuple(T[:3, :4].ravel().tolist()) for T in self.origins]
         self._tool = fixed[-1]
-        self._steps = tuple(zip(reversed(fixed[:-1]), [j.kind == 'revolute' for j in reversed(joints)]))
+        self._steps = tuple((f, joint.kind == 'revolute', _signed_permutation(f))
+                            for f, joint in zip(reversed(fixed[:-1]), reversed(joints)))
 
     @property
     def n(self) -> int:
@@ -197,28 +201,54 @@ def _kinematics(q: list, tool: tuple, steps: tuple):
     Before joint i's step, S = [R p] gives its column of the tool-frame Jacobian directly: turning about
     z moves the tool origin by z × p, so v = Rᵀ (z × p) = R[1] p_x - R[0] p_y, ω = Rᵀ z = R[2];
     sliding along z, v = R[2], ω = 0. Each column is appended reversed (ω_z ... v_x), so the whole
-    list reversed is J column by column.
+    list reversed is J column by column. An F_i whose rotation is a signed permutation (most URDF
+    origins, once the axes are turned onto z) only reorders the rows of M_i S: no multiplication.
     """
     s00, s01, s02, s03, s10, s11, s12, s13, s20, s21, s22, s23 = tool
     columns = []
-    for (f, revolute), qi in zip(steps, reversed(q)):
-        f00, f01, f02, f03, f10, f11, f12, f13, f20, f21, f22, f23 = f
+    for (f, revolute, permutation), qi in zip(steps, reversed(q)):
         if revolute:
             columns += (s22, s21, s20, s12 * s03 - s02 * s13, s11 * s03 - s01 * s13, s10 * s03 - s00 * s13)
-            c, s = math.cos(qi), math.sin(qi)   # F Rz(q): its first two columns turn
-            f00, f01, f10, f11, f20, f21 = (c * f00 + s * f01, c * f01 - s * f00, c * f10 + s * f11,
-                                            c * f11 - s * f10, c * f20 + s * f21, c * f21 - s * f20)
+            c, s = math.cos(qi), math.sin(qi)
+            m = ((c * s00 - s * s10, c * s01 - s * s11, c * s02 - s * s12, c * s03 - s * s13),
+                 (s * s00 + c * s10, s * s01 + c * s11, s * s02 + c * s12, s * s03 + c * s13),
+                 (s20, s21, s22, s23))
         else:
             columns += (0.0, 0.0, 0.0, s22, s21, s20)
-            f03, f13, f23 = f03 + f02 * qi, f13 + f12 * qi, f23 + f22 * qi   # F Tz(q)
+            m = ((s00, s01, s02, s03), (s10, s11, s12, s13), (s20, s21, s22, s23 + qi))
+        if permutation is _IDENTITY:        # F only moves the origin
+            (s00, s01, s02, s03), (s10, s11, s12, s13), (s20, s21, s22, s23) = m
+            s03, s13, s23 = s03 + f[3], s13 + f[7], s23 + f[11]
+            continue
+        if permutation is not None:         # row r of F M S is sign_r · row p_r of M S, plus F's origin
+            (i0, g0), (i1, g1), (i2, g2) = permutation
+            a, b, d = m[i0], m[i1], m[i2]
+            s00, s01, s02, s03 = g0 * a[0], g0 * a[1], g0 * a[2], g0 * a[3] + f[3]
+            s10, s11, s12, s13 = g1 * b[0], g1 * b[1], g1 * b[2], g1 * b[3] + f[7]
+            s20, s21, s22, s23 = g2 * d[0], g2 * d[1], g2 * d[2], g2 * d[3] + f[11]
+            continue
+        (m00, m01, m02, m03), (m10, m11, m12, m13), (m20, m21, m22, m23) = m
+        f00, f01, f02, f03, f10, f11, f12, f13, f20, f21, f22, f23 = f
         s00, s01, s02, s03, s10, s11, s12, s13, s20, s21, s22, s23 = (
-            f00 * s00 + f01 * s10 + f02 * s20, f00 * s01 + f01 * s11 + f02 * s21,
-            f00 * s02 + f01 * s12 + f02 * s22, f00 * s03 + f01 * s13 + f02 * s23 + f03,
-            f10 * s00 + f11 * s10 + f12 * s20, f10 * s01 + f11 * s11 + f12 * s21,
-            f10 * s02 + f11 * s12 + f12 * s22, f10 * s03 + f11 * s13 + f12 * s23 + f13,
-            f20 * s00 + f21 * s10 + f22 * s20, f20 * s01 + f21 * s11 + f22 * s21,
-            f20 * s02 + f21 * s12 + f22 * s22, f20 * s03 + f21 * s13 + f22 * s23 + f23)
+            f00 * m00 + f01 * m10 + f02 * m20, f00 * m01 + f01 * m11 + f02 * m21,
+            f00 * m02 + f01 * m12 + f02 * m22, f00 * m03 + f01 * m13 + f02 * m23 + f03,
+            f10 * m00 + f11 * m10 + f12 * m20, f10 * m01 + f11 * m11 + f12 * m21,
+            f10 * m02 + f11 * m12 + f12 * m22, f10 * m03 + f11 * m13 + f12 * m23 + f13,
+            f20 * m00 + f21 * m10 + f22 * m20, f20 * m01 + f21 * m11 + f22 * m21,
+            f20 * m02 + f21 * m12 + f22 * m22, f20 * m03 + f21 * m13 + f22 * m23 + f23)
     return (s00, s01, s02, s03, s10, s11, s12, s13, s20, s21, s22, s23), columns
+
+
+def _signed_permutation(f: tuple):
+    """((column, sign) of each row) when the rotation of a flat 3x4 transform has exactly one entry ±1
+    per row and zeros elsewhere, else None."""
+    rows = []
+    for row in (f[0:3], f[4:7], f[8:11]):
+        nonzero = [(j, v) for j, v in enumerate(row) if v != 0.0]
+        if len(nonzero) != 1 or abs(nonzero[0][1]) != 1.0:
+            return None
+        rows.append(nonzero[0])
+    return _IDENTITY if tuple(rows) == _IDENTITY else tuple(rows)
 
 
 # ------------------------------------------------------------------------------------------- URDF

@@ -32,8 +32,8 @@ A255_CASES = ('a255_exp1_translation', 'a255_exp2_pitch', 'a255_exp3_rot60', 'a2
 FK_CALLS = 20_000
 MAX_TICKS = 800
 REPEATS = 3
-#: compiled C++ (pinocchio) against Python float arithmetic: 3.4-3.65x measured on the 2-core CI VM
-#: (the generated straight-line code this replaced, main at a60ab0f: 3.0x in the same runs)
+#: compiled C++ (pinocchio) against Python float arithmetic: 2.84-2.93x measured on the 2-core CI VM
+#: (the generated straight-line code this replaced, main at a60ab0f: 2.97x in the same runs)
 FK_RATIO_TARGET = 4.0
 A255_URDF = Path(__file__).resolve().parents[1] / 'config' / 'robots' / 'crs_a255.urdf'
 RATIO_TARGET = 1.3

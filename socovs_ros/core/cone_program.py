@@ -45,6 +45,7 @@ more, as its independent check. docs/cone_program.md has the design and the meas
 About 550 lines: the row table and the program that lays it out are one job (the pattern is the
 union of the rows' terms); split, each half would only be read with the other.
 """
+import functools
 import math
 from dataclasses import dataclass
 from typing import Callable, List, Optional, Tuple
@@ -104,15 +105,23 @@ class Structure:
     rate_epsilon: float = 1.0
 
     def image_limits(self):
-        """(s_lo, s_hi) of (3.22): the image bounds tiled over the points' (u, v)."""
-        u_min, v_min, u_max, v_max = (float(v) for v in self.image_bounds)
-        return np.tile([u_min, v_min], self.n_points), np.tile([u_max, v_max], self.n_points)
+        """(s_lo, s_hi) of (3.22): the image bounds tiled over the points' (u, v) (read-only arrays)."""
+        return _image_limits(tuple(float(v) for v in self.image_bounds), self.n_points)
 
     def t_pattern(self) -> np.ndarray:
         """Which entries of T (6 x m) can be nonzero."""
         if self.free is None:
             return np.ones((6, self.m), dtype=bool)
         return np.eye(6, dtype=bool)[:, list(self.free)]
+
+
+@functools.lru_cache(maxsize=64)
+def _image_limits(bounds: tuple, n_points: int):
+    u_min, v_min, u_max, v_max = bounds
+    limits = np.tile([u_min, v_min], n_points), np.tile([u_max, v_max], n_points)
+    for array in limits:
+        array.flags.writeable = False
+    return limits
 
 
 class Tick:
@@ -186,9 +195,9 @@ def layout(s: Structure) -> dict:
     return out
 
 
-def _one(value: float = 1.0) -> np.ndarray:
+def _one() -> np.ndarray:
     """The pattern of one entry."""
-    return np.full((1, 1), value != 0.0)
+    return np.ones((1, 1), dtype=bool)
 
 
 def _triu(rows: int, cols: int, k: int = 0) -> np.ndarray:
@@ -226,7 +235,7 @@ def _line_distance(name: str, c: dict, tau: str, matrix: str, m: int, degenerate
     r = min(rows, m)
     k = min(r, rows - 1)              # the rows of R[1:, 1:]; the r - k others: 0, or from R of M alone
     spill = Work(r - k, m)
-    terms = [Term(tau, 0, _one(-1.0)), Term('x', 1, _triu(r, m)[:k], (work, 1, 1))]
+    terms = [Term(tau, 0, _one()), Term('x', 1, _triu(r, m)[:k], (work, 1, 1))]
     terms += [Term('x', 1 + k, _triu(r, m)[k:], (spill, 0, 0))] if r > k else []
     spilled = [False]                 # the last tick (A_u = I) filled the spill rows: zero them again
 
@@ -275,7 +284,7 @@ def interaction_error(s: Structure, c: dict) -> Optional[Rows]:
         work.array[...] = t.R
         dgeqrf(work.array, overwrite_a=True)
     return Rows('interaction_error', SOC, 1 + r4,
-                [Term('t_r', 0, _one(-1.0)), Term('y_e', 1, _triu(r4, 6), (work, 0, 0))], fill,
+                [Term('t_r', 0, _one()), Term('y_e', 1, _triu(r4, 6), (work, 0, 0))], fill,
                 _epigraph(c['t_r']))
 
 

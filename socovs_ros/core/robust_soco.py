@@ -72,9 +72,10 @@ NOMINAL_RETRY = 8
 HISTORY = 64
 
 
-def admits(structure: Structure, twist, delta, tick: Tick, v_lower, v_upper) -> bool:
+def admits(structure: Structure, twist, delta, tick: Tick) -> bool:
     """Whether a twist and the displacement δ = D + d it ends at meet the robust (3.22) and (3.23)
-    exactly as the program states them, unscaled (no coordinate may be outside in the worst case)."""
+    exactly as the program states them, unscaled (no coordinate may be outside in the worst case;
+    the velocity box is the tick's twist_bounds = [hi; -lo] of the structure's twist_rows)."""
     if structure.image_bounds is not None:
         slack_hi, slack_lo = image_slack(*structure.image_limits(), tick.s, tick.noise_px)
         if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
@@ -82,9 +83,10 @@ def admits(structure: Structure, twist, delta, tick: Tick, v_lower, v_upper) -> 
         moved, worst = tick.L @ delta, tick.R @ np.abs(delta)
         if np.any(moved + worst > slack_hi) or np.any(worst - moved > slack_lo):
             return False
-    rows = list(structure.twist_rows)
-    twist = np.asarray(twist)[rows]
-    return bool(np.all(twist <= v_upper[rows]) and np.all(twist >= v_lower[rows]))
+    if not structure.twist_rows:
+        return True
+    v = np.asarray(twist)[list(structure.twist_rows)]
+    return bool(np.all(np.concatenate((v, -v)) <= tick.twist_bounds))
 
 
 def stretch_to_robust_cone(E: np.ndarray, a: np.ndarray, b: float, bound: float):
@@ -273,7 +275,6 @@ class RobustSocoController(SocoController):
         kappa = stretch_to_robust_cone(np.concatenate((t.e_c, w * t.e_s)),
                                        np.concatenate((t.G @ d, w * (t.L @ d))),
                                        w * float(np.linalg.norm(t.R @ np.abs(d))), t.lam * t.sigma)
-        if kappa is None or not admits(self._robust.structure, kappa * twist, t.D + kappa * d, t,
-                                       self._v_lower, self._v_upper):
+        if kappa is None or not admits(self._robust.structure, kappa * twist, t.D + kappa * d, t):
             return None, iterations
         return (kappa * twist).tolist(), iterations

@@ -23,21 +23,29 @@ x back by σ), and the σ-scaled bounds are capped where (3.17) already implies 
 VISIBILITY_CAP, VELOCITY_CAP). Each second-order cone is QR-compressed: for the distance to the line
 through u, ‖A_u M x‖ = ‖R[1:, 1:] x‖ with [u M] = Q R (LAPACK dgeqrf in place, on Fortran work buffers).
 
-How it is built: a row function `f(structure, columns) -> Rows | None` returns one block of rows, its
+How it is built: a row function `f(structure, layout) -> Rows | None` returns one block of rows: its
 cone, the variables it touches with the shape of the entries it may set there (`Term`: the sparsity
-pattern, derived from the structure alone: dense, upper triangular, identity, T's own pattern), and
-`fill(A, b, tick)`, which writes the block's rows of a dense staging A (Fortran order) and of b for one
-tick. `ConeProgram` lays the blocks of ROWS out in order, derives the CSC pattern from their terms
-(entries of A outside it, e.g. LAPACK's Householder vectors under an R factor, are never read), and
-per tick gathers A's values through that pattern into a persistent Clarabel solver (`update`); one
-solve path: a tick the persistent solver does not solve is retried once on a fresh one, then
-'infeasible' or 'solver_failed' (ControlFailure).
+pattern, derived from the structure alone: dense, upper triangular, identity, T's own pattern; an entry
+may come from a `Work` buffer instead of A, e.g. an R factor where LAPACK left it), and `fill(A, b,
+tick)`, which writes the block's rows of a dense staging A (Fortran order) and of b for one tick.
+`layout` holds the variables' column slices and the tick's matrices C = [e_c  G Δt T], S = [e_s  L Δt T]
+(written by the program first; a block that factorises one in place says `consumes` and runs last).
+`ConeProgram` lays the blocks of ROWS out in order, derives the CSC pattern from their terms (entries
+of A outside it are never read), and per tick gathers the values through it into a persistent Clarabel
+solver (`update`). One solve path: a tick the persistent solver does not solve is retried once on a
+fresh one, then 'infeasible' or 'solver_failed' (ControlFailure).
 
 To add a constraint (issue #15: visibility along the whole motion, joint acceleration limits, a
 twist-acceleration box): write one row function here, with its equation in a one-line docstring,
 returning None when the structure does not use it, and append it to ROWS; a new variable is one
-line in `columns`, a new per-tick input one field of `Tick`. Nothing else changes.
+line in `layout`, a new per-tick input one field of `Tick`, a new structure switch one field of
+`Structure`. Nothing else changes; test_cone_program.expected_rows gets the equation written out once
+more, as its independent check. docs/cone_program.md has the design and the measurements.
+
+About 550 lines: the row table and the program that lays it out are one job (the pattern is the
+union of the rows' terms); split, each half would only be read with the other.
 """
+import functools
 import math
 from dataclasses import dataclass
 from typing import Callable, List, Optional, Tuple
@@ -64,7 +72,7 @@ def clarabel_settings() -> clarabel.DefaultSettings:
     """Settings of every SOCO solve: quiet, presolve off (needed for in-place updates), equilibration
     and iterative refinement on (Clarabel fails on this problem without them), feasibility tolerance
     TOLERANCE, duality gap GAP_TOLERANCE (the optimum is degenerate, so a tighter gap only moves the
-    twist within the near-optimal set; docs/soco_solver.md has the measurements)."""
+    twist within the near-optimal set; docs/cone_program.md has the measurements)."""
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.presolve_enable = False
@@ -97,15 +105,23 @@ class Structure:
     rate_epsilon: float = 1.0
 
     def image_limits(self):
-        """(s_lo, s_hi) of (3.22): the image bounds tiled over the points' (u, v)."""
-        u_min, v_min, u_max, v_max = (float(v) for v in self.image_bounds)
-        return np.tile([u_min, v_min], self.n_points), np.tile([u_max, v_max], self.n_points)
+        """(s_lo, s_hi) of (3.22): the image bounds tiled over the points' (u, v) (read-only arrays)."""
+        return _image_limits(tuple(float(v) for v in self.image_bounds), self.n_points)
 
     def t_pattern(self) -> np.ndarray:
         """Which entries of T (6 x m) can be nonzero."""
         if self.free is None:
             return np.ones((6, self.m), dtype=bool)
         return np.eye(6, dtype=bool)[:, list(self.free)]
+
+
+@functools.lru_cache(maxsize=64)
+def _image_limits(bounds: tuple, n_points: int):
+    u_min, v_min, u_max, v_max = bounds
+    limits = np.tile([u_min, v_min], n_points), np.tile([u_max, v_max], n_points)
+    for array in limits:
+        array.flags.writeable = False
+    return limits
 
 
 class Tick:
@@ -179,9 +195,9 @@ def layout(s: Structure) -> dict:
     return out
 
 
-def _one(value: float = 1.0) -> np.ndarray:
+def _one() -> np.ndarray:
     """The pattern of one entry."""
-    return np.full((1, 1), value != 0.0)
+    return np.ones((1, 1), dtype=bool)
 
 
 def _triu(rows: int, cols: int, k: int = 0) -> np.ndarray:
@@ -219,7 +235,7 @@ def _line_distance(name: str, c: dict, tau: str, matrix: str, m: int, degenerate
     r = min(rows, m)
     k = min(r, rows - 1)              # the rows of R[1:, 1:]; the r - k others: 0, or from R of M alone
     spill = Work(r - k, m)
-    terms = [Term(tau, 0, _one(-1.0)), Term('x', 1, _triu(r, m)[:k], (work, 1, 1))]
+    terms = [Term(tau, 0, _one()), Term('x', 1, _triu(r, m)[:k], (work, 1, 1))]
     terms += [Term('x', 1 + k, _triu(r, m)[k:], (spill, 0, 0))] if r > k else []
     spilled = [False]                 # the last tick (A_u = I) filled the spill rows: zero them again
 
@@ -268,7 +284,7 @@ def interaction_error(s: Structure, c: dict) -> Optional[Rows]:
         work.array[...] = t.R
         dgeqrf(work.array, overwrite_a=True)
     return Rows('interaction_error', SOC, 1 + r4,
-                [Term('t_r', 0, _one(-1.0)), Term('y_e', 1, _triu(r4, 6), (work, 0, 0))], fill,
+                [Term('t_r', 0, _one()), Term('y_e', 1, _triu(r4, 6), (work, 0, 0))], fill,
                 _epigraph(c['t_r']))
 
 

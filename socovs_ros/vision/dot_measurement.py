@@ -21,13 +21,12 @@ from typing import Optional
 import cv2
 import numpy as np
 
+from socovs_ros.vision.dot_segmentation import SegmentedMeasurement
+
 #: The dot's interior level is fitted by a plane over a disc at least this wide, else by a constant.
 MIN_PLANE_RADIUS_PX = 3
 #: Measurement stencils kept for reuse (a 40 px dot's takes about 0.1 MB).
 STENCIL_CACHE_BYTES = 16 * 2 ** 20
-#: The background plane is fitted again without the ring pixels that are not background at most this
-#: many times (then the last fit is used).
-MAX_BACKGROUND_FITS = 4
 
 
 @dataclass
@@ -48,6 +47,7 @@ class DotMeasurer:
         edge = 2 * options.edge_px + 1
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (edge, edge))
         self._stencils, self._stencil_bytes = {}, 0
+        self._segmentation = SegmentedMeasurement(options, dark)
 
     def detect(self, gray: np.ndarray):
         """Dot-like blobs of the whole frame, and a reason if the frame is too cluttered to use."""
@@ -121,6 +121,7 @@ class DotMeasurer:
         height, width = gray.shape
         x, y = float(centre[0]), float(centre[1])
         expected = a + 1.0        # the largest semi-axis the dot may have grown to
+        given = (x, y), a, b, margin
         for _ in range(3):
             reach = a + margin + 1.0
             if x < reach or y < reach or x + reach > width - 1 or y + reach > height - 1:
@@ -134,14 +135,13 @@ class DotMeasurer:
             else:
                 planes, usable = self._partial_fit(stencil, values, cx, cy, gray.shape, exclude)
                 if planes is None:
-                    return None
+                    return self._segmented(gray, *given, expected)
                 weight = usable[stencil.n_ring:].astype(np.float32)
-            planes = self._fit_background(stencil, values, planes, usable)
-            if planes is None:
-                return None       # the surroundings are not background: a clutter, an occluder
+            if not self._ring_is_background(stencil, values, planes, usable):
+                return self._segmented(gray, *given, expected)   # measured without what else is there
             planes[1] -= planes[0]                    # background and contrast planes, a + b·u + c·v
             if sign * planes[1, 0] < o.min_contrast:  # at the stencil's centre
-                return None
+                return None if usable is None else self._segmented(gray, *given, expected)
             background, contrast = planes @ stencil.moments[:3]     # over the weight disc
             coverage = values[stencil.n_ring:]
             coverage -= background
@@ -150,48 +150,41 @@ class DotMeasurer:
                 coverage *= weight
             m00, m10, m01, m20, m11, m02 = (stencil.moments @ coverage).tolist()
             if m00 <= 0:
-                return None
+                break
             u, v = m10 / m00, m01 / m00
             mu20, mu11, mu02 = m20 / m00 - u * u, m11 / m00 - u * v, m02 / m00 - v * v
             half_trace = (mu20 + mu02) / 2
             root = math.sqrt(max(half_trace ** 2 - (mu20 * mu02 - mu11 ** 2), 0.0))
             if half_trace + root <= 0:
-                return None       # the 'dot' is noise
+                break             # the 'dot' is noise, or something else is in the way
             semi_axes = 2 * math.sqrt(half_trace + root), 2 * math.sqrt(max(half_trace - root, 0.0))
             shift = max(abs(cx + u - x), abs(cy + v - y))
             x, y = cx + u, cy + v
             if shift <= margin:
                 if not self._only_the_dot(stencil, coverage, (u, v), min(semi_axes[0], expected)):
-                    return None   # another blob in the disc: the centroid would be biased
+                    # another blob in the disc, which would bias the centroid: measured without it
+                    return self._segmented(gray, *given, expected)
                 return Blob(np.array([x, y]), m00, semi_axes)
             # the dot is not where it was assumed to be (and may have been cut): measure again there
             a, b, margin = max(a, semi_axes[0]), max(b, semi_axes[1]), shift
-        return None
+        return self._segmented(gray, *given, expected)
 
-    def _fit_background(self, stencil: '_Stencil', values: np.ndarray, planes: np.ndarray,
-                        usable: Optional[np.ndarray]) -> Optional[np.ndarray]:
-        """The planes (background, foreground) with the background fitted to the ring's background
-        pixels only (see the module's docstring); None when too few of them are left."""
-        o, n_ring = self.options, stencil.n_ring
-        ring_values = values[:n_ring]
-        residual = np.abs(ring_values - planes[0] @ stencil.ring_basis)
-        limit = o.max_background_deviation * abs(planes[1, 0] - planes[0, 0])
-        if usable is None and float(residual.max()) <= limit:
-            return planes          # the whole ring is background (the usual case: one reduction)
-        candidates = np.ones(n_ring, bool) if usable is None else usable[:n_ring]
-        kept, count = candidates, int(candidates.sum())
-        for _ in range(MAX_BACKGROUND_FITS):
-            inliers = candidates & (residual <= limit)
-            if np.array_equal(inliers, kept):
-                break
-            if inliers.sum() < o.min_background_fraction * count:
-                return None
-            kept = inliers
-            fit = _plane_fit(stencil.u[:n_ring][kept], stencil.v[:n_ring][kept])
-            planes[0] = fit @ ring_values[kept]
-            residual = np.abs(ring_values - planes[0] @ stencil.ring_basis)
-            limit = o.max_background_deviation * abs(planes[1, 0] - planes[0, 0])
-        return planes
+    def _segmented(self, gray: np.ndarray, centre: tuple, a: float, b: float, margin: float,
+                   expected: float) -> Optional[Blob]:
+        """The dot measured with its neighbours segmented out (`dot_segmentation`), or None."""
+        measured = self._segmentation.measure(gray, centre, a, b, margin, expected)
+        return None if measured is None else Blob(*measured)
+
+    def _ring_is_background(self, stencil: '_Stencil', values: np.ndarray, planes: np.ndarray,
+                            usable: Optional[np.ndarray]) -> bool:
+        """True when every (usable) ring pixel is within max_background_deviation of the contrast from
+        the background plane (the usual case: one reduction); else something else is there."""
+        n_ring = stencil.n_ring
+        residual = np.abs(values[:n_ring] - planes[0] @ stencil.ring_basis)
+        if usable is not None:
+            residual = residual[usable[:n_ring]]
+        limit = self.options.max_background_deviation * abs(planes[1, 0] - planes[0, 0])
+        return residual.size > 0 and float(residual.max()) <= limit
 
     def _only_the_dot(self, stencil: '_Stencil', coverage: np.ndarray, centre: tuple, radius: float) -> bool:
         """True when the measurement saw the dot alone: the weight disc beyond `radius` + 1.5 px from the

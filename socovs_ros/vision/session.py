@@ -1,7 +1,8 @@
 """The tracker's call pattern over a stream of images (the feature_tracker node's, socovs-track's
 sequence and bag modes, the condition runs): a prior only when there is no track, and only while recent.
 
-While the previous frame was ok the tracker follows its own track. Otherwise the dots are ordered by
+While the tracker has a track (the previous frame gave a pose, even with some dots lost) it follows
+it, predicting the lost dots from that pose. Otherwise the dots are ordered by
 the newest prior: the operator's hint (from `start`) or the last good pose (from when it was
 measured), each for `prior_timeout` seconds; after that, from scratch (by size, when the dots' sizes
 tell them apart; identical dots then stay 'ambiguous' rather than guessed).
@@ -27,7 +28,7 @@ class TrackingSession:
     def process(self, image: np.ndarray, encoding: str, now: float,
                 prior_timeout: float = math.inf) -> tuple:
         """(TrackResult, what ordered the dots: one of PRIOR_KINDS) for the image taken at `now` (s)."""
-        if self.tracking:
+        if self.tracker.has_track:
             prior, kind = None, 'previous_frame'
         elif self.prior is not None and now - self.prior[1] <= prior_timeout:
             prior, kind = self.prior[0], self.prior[2]
@@ -35,6 +36,6 @@ class TrackingSession:
             self.prior, prior, kind = None, None, 'none'    # stale: detect from scratch from now on
         result: TrackResult = self.tracker.process(image, encoding, pose_hint=prior)
         self.tracking = result.status == 'ok' and result.pose is not None and not result.lost.any()
-        if self.tracking:
+        if self.tracker.has_track and result.pose is not None:
             self.prior = (result.pose.T_camera_target, now, 'previous')
         return result, kind

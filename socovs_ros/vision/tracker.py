@@ -140,6 +140,11 @@ class DotTracker:
             self.reset()
         self.camera = camera
 
+    @property
+    def has_track(self) -> bool:
+        """True when the last frame left a track to follow (a pose, some dots perhaps lost)."""
+        return self._last_px is not None and self._pose is not None
+
     def reset(self):
         """Forget the track: the next frame is searched from scratch."""
         self._last_px = None        # (n, 2) distorted centroids of the last frame, NaN where lost

@@ -1,0 +1,154 @@
+"""A dot measured beside other things: the neighbours are segmented out of the measurement, not the dot.
+
+`DotMeasurer.measure` reads a disc around the dot and a ring around that; when something else is
+in them (a print edge, a printed digit, another blob, the bright clutter around a small target),
+`measure_segmented` measures the dot in a window of its own shape instead:
+1. levels: the dot's (median of its interior) and the background's (median of the pixels just outside
+   its rim), so a neighbour 2 px or more from the rim does not move either;
+2. coverage c = (I - bg)/(fg - bg); the dot is the connected region of c > max_background_deviation
+   nearest the predicted centre; every other region beyond that deviation, of either sign, is foreign;
+3. the measurement region is the dot dilated by edge_px (its blur), minus the foreign regions dilated
+   by 1 px and minus the mirror image of those through the dot's centre (what is cut on one side is cut
+   on the other: the centroid of a symmetric dot stays unbiased);
+4. the background is a plane fitted to a ring ring_px wide around the dot's blur, without the foreign
+   pixels; then 2-3 once more with it.
+The dot itself must be whole: a region that reaches beyond the dot's expected size (a blob touching
+it, an occluder of the dot's level) is not measured (None), nor one with too little background left.
+"""
+import math
+
+import cv2
+import numpy as np
+
+#: Foreign regions are dilated by this structuring element before they are cut out (their blur).
+_CUT = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+_DEEP = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+
+
+def _disc(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+class SegmentedMeasurement:
+    """`measure` of one polarity with the tracker's options (TrackerOptions); see the module's docstring."""
+
+    def __init__(self, options, dark: bool):
+        self.options = options
+        self.sign = -1.0 if dark else 1.0
+        self._edge = _disc(options.edge_px)
+        self._outer = _disc(options.edge_px + 1 + options.ring_px)
+        self._inner = _disc(options.edge_px + 1)
+
+    def measure(self, gray: np.ndarray, centre, a: float, b: float, margin: float, expected: float,
+                again: bool = True):
+        """(centroid (2,), coverage area, semi-axes) of the dot near `centre` (semi-axes a >= b, within
+        `margin` px), or None (no whole, contrasted dot there, or too little background around it).
+        A dot found farther than `margin` away is measured once `again` around where it was found (its
+        window was cut)."""
+        o = self.options
+        x, y = float(centre[0]), float(centre[1])
+        height, width = gray.shape
+        R = int(math.ceil(a + margin + o.edge_px + 1 + o.ring_px))
+        x0, y0, x1, y1 = max(round(x) - R, 0), max(round(y) - R, 0), \
+            min(round(x) + R + 1, width), min(round(y) + R + 1, height)
+        patch = gray[y0:y1, x0:x1].astype(np.float32) * self.sign
+        v, u = np.mgrid[y0:y1, x0:x1].astype(np.float32)
+        r = np.hypot(u - x, v - y)
+        interior, outside = r <= max(b - margin - 1.0, 1.0), (r > a + margin + 1.5) & (r <= R)
+        if not interior.any() or not outside.any():
+            return None
+        foreground, background = float(np.median(patch[interior])), float(np.median(patch[outside]))
+        plane = np.full_like(patch, background)
+        for _ in range(2):
+            contrast = foreground - float(plane[min(round(y), y1 - 1) - y0, min(round(x), x1 - 1) - x0])
+            if contrast < o.min_contrast:
+                return None
+            coverage = (patch - plane) / contrast
+            segments = self._segments(coverage, r, b + margin)
+            if segments is None:
+                return None
+            dot, region, ring, nominal = segments
+            if ring.sum() < max(o.min_background_fraction * nominal, 6):
+                return None       # too little background left around the dot: occluded, cluttered
+            plane = _background_plane(patch, u - x, v - y, ring)
+            foreground = _interior_level(patch, dot)
+        measured = _moments(coverage * region, u, v, dot, expected, o.max_foreign_coverage)
+        if again and measured is not None and max(abs(measured[0][0] - x), abs(measured[0][1] - y)) > margin:
+            return self.measure(gray, measured[0], a, b, 1.0, expected, again=False)
+        return measured
+
+    def _segments(self, coverage: np.ndarray, r: np.ndarray, reach: float):
+        """(the dot's region (uint8), the measurement region (float32 0/1), the background ring (bool),
+        the ring's size before the foreign pixels are cut) of a coverage patch; None when no dot region
+        starts within `reach` of the centre."""
+        o = self.options
+        above = (coverage > o.max_background_deviation).astype(np.uint8)
+        count, labels = cv2.connectedComponents(above, connectivity=4)
+        if count < 2:
+            return None
+        near = np.where(above > 0, r, np.inf)
+        nearest = np.unravel_index(int(np.argmin(near)), near.shape)
+        if not near[nearest] <= reach:
+            return None
+        dot = (labels == labels[nearest]).astype(np.uint8)
+        foreign = ((above > 0) & (dot == 0)) | (coverage < -o.max_background_deviation)
+        cut = cv2.dilate(foreign.astype(np.uint8), _CUT) > 0
+        region = (cv2.dilate(dot, self._edge) > 0) & ~cut & ~_mirrored(cut, dot)
+        ring = (cv2.dilate(dot, self._outer) > 0) & (cv2.dilate(dot, self._inner) == 0)
+        return dot, region.astype(np.float32), ring & ~cut, int(ring.sum())
+
+
+def _interior_level(patch: np.ndarray, dot: np.ndarray) -> float:
+    """The dot's level: the median of its region 2 px or more inside its edge (1 px for a small dot, its
+    brightest pixel for a tiny one)."""
+    for kernel in (_DEEP, _CUT):
+        interior = cv2.erode(dot, kernel) > 0
+        if interior.any():
+            return float(np.median(patch[interior]))
+    return float(patch[dot > 0].max())
+
+
+def _mirrored(mask: np.ndarray, dot: np.ndarray) -> np.ndarray:
+    """`mask` reflected through the centre of the dot's region (rounded to half a pixel)."""
+    rows, cols = np.nonzero(dot)
+    twice_r, twice_c = int(round(2 * rows.mean())), int(round(2 * cols.mean()))
+    mr, mc = np.nonzero(mask)
+    mr, mc = twice_r - mr, twice_c - mc
+    inside = (mr >= 0) & (mc >= 0) & (mr < mask.shape[0]) & (mc < mask.shape[1])
+    out = np.zeros_like(mask)
+    out[mr[inside], mc[inside]] = True
+    return out
+
+
+def _background_plane(patch: np.ndarray, du: np.ndarray, dv: np.ndarray, ring: np.ndarray) -> np.ndarray:
+    """The least-squares plane a + b·du + c·dv through the ring's pixels, over the patch (their mean
+    when they lie on a line)."""
+    count = int(ring.sum())
+    design = np.stack((np.ones(count, np.float32), du[ring], dv[ring]), axis=1)
+    coefficients, _, rank, _ = np.linalg.lstsq(design, patch[ring], rcond=None)
+    if rank < 3:
+        coefficients = np.array([float(np.mean(patch[ring])), 0.0, 0.0])
+    return (coefficients[0] + coefficients[1] * du + coefficients[2] * dv).astype(np.float32)
+
+
+def _moments(weights: np.ndarray, u: np.ndarray, v: np.ndarray, dot: np.ndarray, radius: float,
+             limit: float):
+    """(centroid, area, semi-axes) of coverage weights over pixel coordinates (u, v); None for noise or
+    when the dot's region reaches beyond its major semi-axis (at most `radius`) + 1.5 px with a coverage
+    above `limit` (something touches it)."""
+    m00 = float(weights.sum())
+    if m00 <= 0:
+        return None
+    cu, cv = float((weights * u).sum()) / m00, float((weights * v).sum()) / m00
+    du, dv = u - cu, v - cv
+    mu20, mu11, mu02 = (float((weights * p).sum()) / m00 for p in (du * du, du * dv, dv * dv))
+    half_trace = (mu20 + mu02) / 2
+    root = math.sqrt(max(half_trace ** 2 - (mu20 * mu02 - mu11 ** 2), 0.0))
+    if half_trace + root <= 0:
+        return None
+    semi_axes = 2 * math.sqrt(half_trace + root), 2 * math.sqrt(max(half_trace - root, 0.0))
+    reach = min(semi_axes[0], radius) + 1.5
+    touching = (dot > 0) & (du * du + dv * dv > reach * reach) & (weights > limit)
+    if touching.any():
+        return None
+    return np.array([cu, cv]), m00, semi_axes

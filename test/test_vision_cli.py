@@ -142,10 +142,14 @@ def check_stream_outputs(out, truths, names):
     for record, truth in zip(records, truths):
         assert record['status'] == 'ok', record['reason']
         np.testing.assert_allclose(record['points_px'], truth, atol=0.2)
+        # the measured centroids (no distortion here): the undistorted points but for the perspective bias
+        np.testing.assert_allclose(record['image_points_px'], record['points_px'], atol=0.5)
+        assert record['image_points_px'] != record['points_px']
         assert record['reprojection_error_px'] < 0.5 and record['camera_in_target'] is not None
     with open(out / 'frames.csv', newline='') as stream:
         rows = list(csv.DictReader(stream))
     assert len(rows) == len(records) and rows[0]['status'] == 'ok'
+    assert float(rows[-1]['image_v3']) == records[-1]['image_points_px'][3][1]
     np.testing.assert_allclose([float(rows[-1]['u0']), float(rows[-1]['v3'])],
                                [truths[-1][0, 0], truths[-1][3, 1]], atol=0.2)
     sheet = cv2.imread(str(out / 'contact_sheet.png'))
@@ -171,6 +175,7 @@ def test_a_sequence_is_tracked_in_order_from_a_hint(equal_target, tmp_path):
     assert done.returncode == 0 and len(json.loads((glob_out / 'frames.json').read_text())) == 4
     done = run('--sequence', frames, '--camera-info', CAMERA_INFO, '--target', equal_target, '--out', out)
     assert done.returncode == 1 and 'ambiguous' in done.stdout          # no hint: not guessed
+    assert '\n8 x ambiguous: the dots have identical sizes' in done.stdout     # the count per reason
     done = run('--sequence', tmp_path / 'nothing_*.png', '--camera-info', CAMERA_INFO, '--target',
                equal_target, '--out', out)
     assert done.returncode == 2 and 'no image files' in done.stderr

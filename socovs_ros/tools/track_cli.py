@@ -9,10 +9,11 @@
 `x,y,z,roll,pitch,yaw_deg` (m, degrees), or the image points `u0,v0,u1,v1,...` (distorted pixels, in
 target order). A sequence or a bag is tracked in order the way the feature_tracker node does
 (`vision.session`: the hint at the first frame, then the previous frame; after a loss the last good
-pose) and writes to --out: frames.json and frames.csv (per frame: status, reason, points, pose,
-reprojection error) and contact_sheet.png (every frame's debug image, at most CONTACT_SHEET_FRAMES
-evenly spaced). A bag's CameraInfo (the image topic's sibling camera_info first) is used unless
---camera-info is given.
+pose) and writes to --out: frames.json and frames.csv (per frame: status, reason, points: the
+undistorted `points_px`, which feed the controller, and the measured centroids in the distorted
+image, `image_points_px`; pose, reprojection error) and contact_sheet.png (every frame's debug image,
+at most CONTACT_SHEET_FRAMES evenly spaced), and prints how many frames were not ok for each reason.
+A bag's CameraInfo (the image topic's sibling camera_info first) is used unless --camera-info is given.
 
 Exit status: 0 when the target was found in every frame (status ok), 1 when the tracker reports
 another status for some frame (lost, ambiguous, bad_image: the reason is printed and written), 2 for
@@ -20,6 +21,7 @@ a bad file or argument (one line on stderr).
 """
 import csv
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -46,8 +48,8 @@ def result_record(result: TrackResult) -> dict:
     record = {
         'status': result.status,
         'reason': result.reason,
-        'points_px': [None if lost else [float(u), float(v)]
-                      for (u, v), lost in zip(result.points_px, result.lost)],
+        'points_px': _points(result.points_px, result.lost),
+        'image_points_px': _points(result.image_points_px, result.lost),
         'camera_in_target': None,
         'reprojection_error_px': None,
         'depths_m': None,
@@ -59,6 +61,20 @@ def result_record(result: TrackResult) -> dict:
         record['reprojection_error_px'] = result.pose.reprojection_error_px
         record['depths_m'] = [float(z) for z in result.pose.depths_m]
     return record
+
+
+def _points(points: np.ndarray, lost: np.ndarray) -> list:
+    return [None if gone else [float(u), float(v)] for (u, v), gone in zip(points, lost)]
+
+
+def reason_counts(records: list) -> dict:
+    """How many frames were not ok for each reason, its numbers left out (the dots' indices, pixels)."""
+    counts = {}
+    for r in records:
+        if r['status'] != 'ok':
+            key = f'{r["status"]}: ' + re.sub(r'\d+(\.\d+)?', '#', r['reason'])
+            counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items(), key=lambda item: -item[1]))
 
 
 def describe(record: dict) -> str:
@@ -137,6 +153,8 @@ def track_stream(frames, session: TrackingSession, out: Path) -> int:
     if sheet and not cv2.imwrite(str(out / 'contact_sheet.png'), contact_sheet(sheet)):
         raise OSError(f'cannot write {out / "contact_sheet.png"}')
     ok = sum(r['status'] == 'ok' for r in records)
+    for reason, count in reason_counts(records).items():
+        print(f'{count} x {reason}')
     print(f'{ok} of {len(records)} frames ok; wrote {out}/frames.json, frames.csv, contact_sheet.png')
     return 0 if ok == len(records) else 1
 
@@ -148,16 +166,19 @@ def _track(session: TrackingSession, frame: Frame) -> TrackResult:
 
 
 def write_csv(path: Path, records: list) -> None:
-    """One row per frame: frame, stamp, status, reason, u0, v0, ..., x, y, z, roll, pitch, yaw_deg
+    """One row per frame: frame, stamp, status, reason, u0, v0, ... (points_px: undistorted), image_u0,
+    image_v0, ... (image_points_px: the measured centroids, distorted), x, y, z, roll, pitch, yaw_deg
     (camera in target), reprojection_error_px (empty where lost or unknown)."""
     n = len(records[0]['points_px'])
     header = ['frame', 'stamp', 'status', 'reason'] + [f'{axis}{i}' for i in range(n) for axis in 'uv'] + \
+        [f'image_{axis}{i}' for i in range(n) for axis in 'uv'] + \
         ['x', 'y', 'z', 'roll_deg', 'pitch_deg', 'yaw_deg', 'reprojection_error_px']
     with open(path, 'w', newline='', encoding='utf-8') as stream:
         writer = csv.writer(stream)
         writer.writerow(header)
         for r in records:
-            points = [c for p in r['points_px'] for c in (p if p is not None else ('', ''))]
+            points = [c for key in ('points_px', 'image_points_px') for p in r[key]
+                      for c in (p if p is not None else ('', ''))]
             pose = r['camera_in_target']
             pose = pose['xyz'] + pose['rpy_deg'] if pose is not None else [''] * 6
             error = '' if r['reprojection_error_px'] is None else r['reprojection_error_px']

@@ -394,7 +394,9 @@ def test_a_dot_clipped_by_the_border_is_lost_never_biased():
 @pytest.mark.parametrize('gap_px', [0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0])
 def test_a_dot_like_blob_beside_a_dot_is_rejected_or_does_not_bias_it(gap_px):
     """A smaller dot rendered `gap_px` beside dot 0 (edge to edge): while tracking and from a pose hint,
-    dot 0 is either lost or measured as if the blob were not there."""
+    dot 0 is measured as if the blob were not there (within 0.02 px) from 2 px on (the blob is left out
+    of its measurement, issue #18); nearer, it is either lost or within 0.05 px (the blob shares the
+    pixels of the dot's edge)."""
     T = transform_from_xyz_rpy_deg([0.0, 0.0, 1.2], [0, 0, 10])
     dot_radius = BORDER_TARGET.dot_diameters[0] / 2
     blob_radius = 0.6 * dot_radius
@@ -408,10 +410,11 @@ def test_a_dot_like_blob_beside_a_dot_is_rejected_or_does_not_bias_it(gap_px):
     first = render_target(SIM_CAMERA, BORDER_TARGET, before).image
     assert tracker.process(first, pose_hint=before).status == 'ok'
     for result in (tracker.process(image), DotTracker(BORDER_TARGET, SIM_CAMERA).process(image, pose_hint=T)):
-        if not result.lost[0]:
-            assert np.abs(result.points_px[0] - clean.centres_undistorted_px[0]).max() <= 0.02, result.status
+        assert gap_px < 2 or not result.lost[0], result.reason
         found = ~result.lost
-        assert np.abs(result.points_px[found] - clean.centres_undistorted_px[found]).max(initial=0.0) <= 0.02
+        limit = np.where(np.arange(4) == 0, 0.02 if gap_px >= 2 else 0.05, 0.02)[found]
+        errors = np.abs(result.points_px[found] - clean.centres_undistorted_px[found]).max(axis=1)
+        assert np.all(errors <= limit), errors
 
 
 def test_a_blob_clear_of_the_measurement_leaves_the_tracked_dot_alone():

@@ -6,12 +6,11 @@ external contours kept by area, circularity (area over that of the ellipse of eq
 rejected. `DotMeasurer.measure` measures one dot near a given position (the tracker's search window,
 or a detected blob): coverage c = (I - bg)/(fg - bg) over a disc around the dot, bg a plane fitted to
 the ring outside it and fg one fitted to the dot's interior, so lighting gradients do not bias it.
-The background plane is fitted to the ring's background pixels only: ring pixels farther from the
-plane than max_background_deviation of the contrast are something else (the print's edge, text,
-another blob) and the plane is fitted again without them, until none is left; when less than
-min_background_fraction of the ring is background, the dot is not measured.
-Something else inside the disc outside the dot (it would bias the centroid: a blob touching the
-dot, an occluder) rejects the measurement. Only the stencil's pixels are read (ViSP's vpDot2 is the model:
+When the ring is not all background (a ring pixel farther from the plane than
+max_background_deviation of the contrast: the print's edge, text, another blob), or something else
+is inside the disc outside the dot (it would bias the centroid), the dot is measured again with that
+neighbour segmented out (`dot_segmentation`): left out, not the dot rejected; a blob touching the dot
+or an occluder still rejects it there. Only the stencil's pixels are read (ViSP's vpDot2 is the model:
 one dot, found and measured; the tracker orders and follows them).
 """
 import math
@@ -25,6 +24,9 @@ from socovs_ros.vision.dot_segmentation import SegmentedMeasurement
 
 #: The dot's interior level is fitted by a plane over a disc at least this wide, else by a constant.
 MIN_PLANE_RADIUS_PX = 3
+#: A dot found farther than this from where it was measured is measured again around where it was found
+#: (the interior of a thin ellipse read off-centre would be a wrong foreground level).
+RECENTRE_PX = 0.5
 #: Measurement stencils kept for reuse (a 40 px dot's takes about 0.1 MB).
 STENCIL_CACHE_BYTES = 16 * 2 ** 20
 
@@ -44,8 +46,6 @@ class DotMeasurer:
     def __init__(self, options, dark: bool):
         self.options = options
         self.dark = dark      # dark dots on a light background
-        edge = 2 * options.edge_px + 1
-        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (edge, edge))
         self._stencils, self._stencil_bytes = {}, 0
         self._segmentation = SegmentedMeasurement(options, dark)
 
@@ -71,16 +71,7 @@ class DotMeasurer:
                     shapes.append(shape)
         if len(shapes) > o.max_candidates:
             return [], f'more than {o.max_candidates} dot-like blobs: cluttered or noisy image'
-        if not shapes:
-            return [], ''
-        # a blob is crowded when another one's bounding square comes within reach of its measurement
-        centres = np.array([centre for centre, _, _ in shapes])
-        major = np.array([a for _, a, _ in shapes])
-        apart = np.abs(centres[:, None, :] - centres[None, :, :]).max(axis=2)
-        np.fill_diagonal(apart, np.inf)
-        crowded = (apart < (major + o.edge_px + o.ring_px + 2)[:, None] + major[None, :]).any(axis=1)
-        blobs = [self.measure(gray, centre, a, b, 1.0, binary if crowd else None)
-                 for (centre, a, b), crowd in zip(shapes, crowded)]
+        blobs = [self.measure(gray, centre, a, b, 1.0) for centre, a, b in shapes]
         return [blob for blob in blobs if blob is not None], ''
 
     def _dot_shape(self, contour: np.ndarray, width: int, height: int):
@@ -91,8 +82,9 @@ class DotMeasurer:
         if w * h < o.min_area_px or x == 0 or y == 0 or x + w == width or y + h == height:
             return None           # too small even for its bounding box (a speckle), or clipped
         m = cv2.moments(contour)
-        area = m['m00']
-        if area < o.min_area_px or area > o.max_area_fraction * width * height:
+        area = m['m00']     # of the polygon through the boundary pixels' centres: the pixels' count by
+        pixels = area + 0.5 * cv2.arcLength(contour, True) + 1     # Pick's theorem (a 4 px dot: 12, not 7)
+        if pixels < o.min_area_px or area > o.max_area_fraction * width * height:
             return None
         # eigenvalues of the covariance of the blob (times its area): the ellipse of equal moments
         half_trace, det = (m['mu20'] + m['mu02']) / 2, m['mu20'] * m['mu02'] - m['mu11'] ** 2
@@ -106,15 +98,15 @@ class DotMeasurer:
             return None
         return np.array([m['m10'], m['m01']]) / area, 2 * np.sqrt(high / area), 2 * np.sqrt(low / area)
 
-    def measure(self, gray: np.ndarray, centre: np.ndarray, a: float, b: float, margin: float,
-                exclude: Optional[np.ndarray] = None):
+    def measure(self, gray: np.ndarray, centre: np.ndarray, a: float, b: float, margin: float):
         """Sub-pixel centroid, coverage area and semi-axes of the dot near `centre` (semi-axes a, b
         known to within `margin` px of its position); None if no such dot is there, whole and contrasted.
 
         Coverage c = (I - bg)/(fg - bg) summed over the disc of radius a + margin + edge_px around the
-        centre, bg a plane fitted to the ring outside it (minus `exclude`d blobs), fg one fitted to the
-        disc of radius b - margin - 1.5 inside the dot. When the result is farther than `margin` from
-        `centre`, measured again around the result (3 tries). Only the stencil's pixels are read.
+        centre, bg a plane fitted to the ring outside it, fg one fitted to the disc of radius
+        b - margin - 1.5 inside the dot. When the result is farther than RECENTRE_PX (and `margin`) from
+        `centre`, measured again around the result (3 tries). Only the stencil's pixels are read. When
+        something else is in the ring or the disc: `dot_segmentation` instead (the dot measured without it).
         """
         o = self.options
         sign = -1.0 if self.dark else 1.0
@@ -130,10 +122,10 @@ class DotMeasurer:
             stencil = self._stencil(r_weight, max(int(b - margin - 1.5), 1), r_weight + o.ring_px, width)
             R, cx, cy = stencil.R, round(x), round(y)
             values = gray.ravel().take(stencil.offsets + (cy * width + cx), mode='clip').astype(np.float32)
-            if exclude is None and R <= cx < width - R and R <= cy < height - R:
+            if R <= cx < width - R and R <= cy < height - R:
                 planes, usable, weight = (stencil.fit @ values[:stencil.n_fit]).reshape(2, 3), None, None
             else:
-                planes, usable = self._partial_fit(stencil, values, cx, cy, gray.shape, exclude)
+                planes, usable = self._partial_fit(stencil, values, cx, cy, gray.shape)
                 if planes is None:
                     return self._segmented(gray, *given, expected)
                 weight = usable[stencil.n_ring:].astype(np.float32)
@@ -160,12 +152,13 @@ class DotMeasurer:
             semi_axes = 2 * math.sqrt(half_trace + root), 2 * math.sqrt(max(half_trace - root, 0.0))
             shift = max(abs(cx + u - x), abs(cy + v - y))
             x, y = cx + u, cy + v
-            if shift <= margin:
+            if shift <= min(margin, RECENTRE_PX):
                 if not self._only_the_dot(stencil, coverage, (u, v), min(semi_axes[0], expected)):
                     # another blob in the disc, which would bias the centroid: measured without it
                     return self._segmented(gray, *given, expected)
                 return Blob(np.array([x, y]), m00, semi_axes)
-            # the dot is not where it was assumed to be (and may have been cut): measure again there
+            # the dot is not where it was assumed to be (its interior level was read off-centre, it may have
+            # been cut): measure again there
             a, b, margin = max(a, semi_axes[0]), max(b, semi_axes[1]), shift
         return self._segmented(gray, *given, expected)
 
@@ -190,8 +183,8 @@ class DotMeasurer:
         """True when the measurement saw the dot alone: the weight disc beyond `radius` + 1.5 px from the
         centroid is background, no pixel there farther than max_foreign_coverage of the contrast from it
         (radius: the dot's major semi-axis, at most the one expected, so that a blob touching the dot,
-        which stretches the measured one, is seen too). Pixels outside the image or excluded (not
-        usable) are not judged (their coverage is 0)."""
+        which stretches the measured one, is seen too). Pixels outside the image (not usable) are not
+        judged (their coverage is 0)."""
         limit = self.options.max_foreign_coverage
         # |p - centre|² > (radius + 1.5)², as r² - 2 u·cu - 2 v·cv > (radius + 1.5)² - |centre|²
         cu, cv = centre
@@ -213,21 +206,13 @@ class DotMeasurer:
             self._stencil_bytes -= self._stencils.pop(next(iter(self._stencils))).nbytes
         return stencil
 
-    def _partial_fit(self, stencil: '_Stencil', values: np.ndarray, cx: int, cy: int, shape: tuple,
-                     exclude: Optional[np.ndarray]):
+    def _partial_fit(self, stencil: '_Stencil', values: np.ndarray, cx: int, cy: int, shape: tuple):
         """(background and foreground planes (2, 3), the stencil's usable pixels (N,) bool) of a stencil
-        cut by the image border or with `exclude`d blobs (dilated by edge_px) near its ring, from its
-        usable pixels only; (None, None) when too few are left."""
+        cut by the image border, from its usable pixels only; (None, None) when too few are left."""
         height, width = shape
         x, y = stencil.u + cx, stencil.v + cy
         usable = (x >= 0) & (y >= 0) & (x < width) & (y < height)
         n_ring, n_inner = stencil.n_ring, stencil.n_inner
-        if exclude is not None:
-            R = stencil.R
-            x0, y0 = max(cx - R, 0), max(cy - R, 0)
-            clear = cv2.dilate(exclude[y0:cy + R + 1, x0:cx + R + 1], self._kernel) == 0
-            ring = np.flatnonzero(usable[:n_ring])
-            usable[ring] = clear[y[ring] - y0, x[ring] - x0]
         ring = np.flatnonzero(usable[:n_ring])
         inner = np.flatnonzero(usable[n_ring:n_ring + n_inner]) + n_ring
         background_fit = _plane_fit(stencil.u[ring], stencil.v[ring])

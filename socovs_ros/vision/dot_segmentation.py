@@ -2,24 +2,30 @@
 
 `DotMeasurer.measure` reads a disc around the dot and a ring around that; when something else is
 in them (a print edge, a printed digit, another blob, the bright clutter around a small target),
-`measure_segmented` measures the dot in a window of its own shape instead:
-1. levels: the dot's (median of its interior) and the background's (median of the pixels just outside
-   its rim), so a neighbour 2 px or more from the rim does not move either;
-2. coverage c = (I - bg)/(fg - bg); the dot is the connected region of c > max_background_deviation
-   nearest the predicted centre; every other region beyond that deviation, of either sign, is foreign;
-3. the measurement region is the dot dilated by edge_px (its blur), minus the foreign regions dilated
-   by 1 px and minus the mirror image of those through the dot's centre (what is cut on one side is cut
-   on the other: the centroid of a symmetric dot stays unbiased);
-4. the background is a plane fitted to a ring ring_px wide around the dot's blur, without the foreign
-   pixels; then 2-3 once more with it.
+`SegmentedMeasurement.measure` measures the dot in a window of its own shape instead:
+1. levels: the dot's (median of its interior) and the background's (median of a 2 px annulus just
+   outside the dot's expected rim), so a neighbour 2 px or more from the rim moves neither;
+2. coverage c = (I - bg)/(fg - bg); the dot's core is the connected region of c > 1/2 nearest the
+   predicted centre, its region the connected pixels above max_background_deviation nearer to that
+   core than to any other; every other pixel beyond that deviation, of either sign, is foreign;
+3. the background is a plane fitted to a ring ring_px wide, NEAR_PX beyond the dot's region, without
+   the foreign pixels dilated by 1 px; the dot's level is the median of its region 2 px inside its
+   edge; 2 and 3 twice more with these;
+4. the centroid, area and semi-axes are the coverage's moments over the dot's region dilated by
+   NEAR_PX (its blur), minus the foreign pixels dilated by 1 px (not the dot's own) and minus their
+   mirror image through the dot's centre (what is cut on one side is cut on the other: a symmetric
+   dot's centroid stays unbiased).
 The dot itself must be whole: a region that reaches beyond the dot's expected size (a blob touching
-it, an occluder of the dot's level) is not measured (None), nor one with too little background left.
+it, an occluder of the dot's level) is not measured (None), nor one with less than
+min_background_fraction of its ring left as background.
 """
 import math
 
 import cv2
 import numpy as np
 
+#: The background ring starts this far beyond the dot's region (c > max_background_deviation).
+NEAR_PX = 2
 #: Foreign regions are dilated by this structuring element before they are cut out (their blur).
 _CUT = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 _DEEP = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
@@ -35,9 +41,8 @@ class SegmentedMeasurement:
     def __init__(self, options, dark: bool):
         self.options = options
         self.sign = -1.0 if dark else 1.0
-        self._edge = _disc(options.edge_px)
-        self._outer = _disc(options.edge_px + 1 + options.ring_px)
-        self._inner = _disc(options.edge_px + 1)
+        self._outer = _disc(NEAR_PX + options.ring_px)
+        self._inner = _disc(NEAR_PX)
 
     def measure(self, gray: np.ndarray, centre, a: float, b: float, margin: float, expected: float,
                 again: bool = True):
@@ -48,19 +53,21 @@ class SegmentedMeasurement:
         o = self.options
         x, y = float(centre[0]), float(centre[1])
         height, width = gray.shape
-        R = int(math.ceil(a + margin + o.edge_px + 1 + o.ring_px))
+        R = int(math.ceil(a + margin + max(o.edge_px, NEAR_PX + o.ring_px) + 1))
         x0, y0, x1, y1 = max(round(x) - R, 0), max(round(y) - R, 0), \
             min(round(x) + R + 1, width), min(round(y) + R + 1, height)
         patch = gray[y0:y1, x0:x1].astype(np.float32) * self.sign
         v, u = np.mgrid[y0:y1, x0:x1].astype(np.float32)
         r = np.hypot(u - x, v - y)
-        interior, outside = r <= max(b - margin - 1.0, 1.0), (r > a + margin + 1.5) & (r <= R)
-        if not interior.any() or not outside.any():
+        interior = r <= max(b - margin - 1.0, 1.0)
+        annulus = (r > a + margin + 0.5) & (r <= a + margin + 2.5)
+        if not interior.any() or not annulus.any():
             return None
-        foreground, background = float(np.median(patch[interior])), float(np.median(patch[outside]))
-        plane = np.full_like(patch, background)
-        for _ in range(2):
-            contrast = foreground - float(plane[min(round(y), y1 - 1) - y0, min(round(x), x1 - 1) - x0])
+        foreground = float(np.median(patch[interior]))
+        plane = np.full_like(patch, float(np.median(patch[annulus])))
+        centre_index = min(round(y), y1 - 1) - y0, min(round(x), x1 - 1) - x0
+        for _ in range(3):
+            contrast = foreground - float(plane[centre_index])
             if contrast < o.min_contrast:
                 return None
             coverage = (patch - plane) / contrast
@@ -79,21 +86,24 @@ class SegmentedMeasurement:
 
     def _segments(self, coverage: np.ndarray, r: np.ndarray, reach: float):
         """(the dot's region (uint8), the measurement region (float32 0/1), the background ring (bool),
-        the ring's size before the foreign pixels are cut) of a coverage patch; None when no dot region
-        starts within `reach` of the centre."""
+        the ring's size before the foreign pixels are cut) of a coverage patch; None when no dot core
+        (c > 1/2) is within `reach` of the centre. Each pixel above max_background_deviation belongs to
+        the nearest core (a blurred neighbour 2 px away meets the dot below 1/2): the dot's, connected to
+        it, are its region; the others and those darker than the background by that much are foreign."""
         o = self.options
-        above = (coverage > o.max_background_deviation).astype(np.uint8)
-        count, labels = cv2.connectedComponents(above, connectivity=4)
-        if count < 2:
-            return None
-        near = np.where(above > 0, r, np.inf)
+        core = (coverage > 0.5).astype(np.uint8)
+        near = np.where(core > 0, r, np.inf)
         nearest = np.unravel_index(int(np.argmin(near)), near.shape)
         if not near[nearest] <= reach:
             return None
-        dot = (labels == labels[nearest]).astype(np.uint8)
-        foreign = ((above > 0) & (dot == 0)) | (coverage < -o.max_background_deviation)
-        cut = cv2.dilate(foreign.astype(np.uint8), _CUT) > 0
-        region = (cv2.dilate(dot, self._edge) > 0) & ~cut & ~_mirrored(cut, dot)
+        _, labels = cv2.distanceTransformWithLabels(1 - core, cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_CCOMP)
+        above = coverage > o.max_background_deviation
+        mine = (above & (labels == labels[nearest])).astype(np.uint8)
+        _, parts = cv2.connectedComponents(mine, connectivity=4)
+        dot = (parts == parts[nearest]).astype(np.uint8)     # (a neighbour whose core is out of the patch)
+        foreign = (above & (dot == 0)) | (coverage < -o.max_background_deviation)
+        cut = (cv2.dilate(foreign.astype(np.uint8), _CUT) > 0) & (dot == 0)
+        region = (cv2.dilate(dot, self._inner) > 0) & ~cut & ~_mirrored(cut, dot)
         ring = (cv2.dilate(dot, self._outer) > 0) & (cv2.dilate(dot, self._inner) == 0)
         return dot, region.astype(np.float32), ring & ~cut, int(ring.sum())
 

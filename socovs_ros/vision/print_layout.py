@@ -1,4 +1,4 @@
-"""What is printed around a dot target: the print's edge, digits, a logo, a second target.
+"""What is printed around a dot target: the print's edge, digits, a logo, a large disc, a second target.
 
 The renderer's test conditions for real prints (issue #10): a `PrintLayout` is drawn once into a
 reflectance texture in the target's plane (`print_frame` coordinates, `TEXELS_PER_DOT` texels across
@@ -35,6 +35,7 @@ class PrintLayout:
     digits: bool = False                 # the dot's number (1, 2, ...) beside each dot, as tall as the dot
     logo: bool = False                   # a ring with a bar through it beside dot 0, 1.5 diameters wide
     second_target: bool = False          # a copy of the dots beside the target, along the plane's x
+    disc: bool = False                   # a filled disc of the dots' level, 3 diameters wide, beside dot 0
     gap: float = 1.0                     # distance of the digits, the logo, the second target
 
     def validate(self) -> 'PrintLayout':
@@ -46,7 +47,7 @@ class PrintLayout:
 
     @property
     def empty(self) -> bool:
-        return self.print_margin is None and not (self.digits or self.logo or self.second_target)
+        return self.print_margin is None and not (self.digits or self.logo or self.second_target or self.disc)
 
 
 @dataclass
@@ -89,7 +90,8 @@ def draw_print(layout: PrintLayout, target: DotTarget, print_level: float, dot_l
     low, high = (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
     span = high - low
     second_shift = np.array([span[0] + d * layout.gap, 0.0])
-    extent_low, extent_high = low - 2.5 * d * (1 + layout.gap), high + 2.5 * d * (1 + layout.gap)
+    reach = 2.5 * d * (1 + layout.gap) + (3.0 * d if layout.disc else 0.0)
+    extent_low, extent_high = low - reach, high + reach
     if layout.second_target:
         extent_high = extent_high + second_shift
     if layout.print_margin is not None:
@@ -111,9 +113,12 @@ def draw_print(layout: PrintLayout, target: DotTarget, print_level: float, dot_l
             near = centre[0] + side * (radius + layout.gap * d)
             col, row = texel((near if side > 0 else near - w * s, centre[1] - h * s / 2))
             texture[row:row + h, col:col + w][ink_mask] = ink
+    other = centres[1] if len(centres) > 1 else centres[0] + [d * 4, 0.0]
+    direction = (other - centres[0]) / np.linalg.norm(other - centres[0])
+    if layout.disc:      # on the far side of dot 0 from dot 1
+        middle = centres[0] - direction * (radii[0] + layout.gap * d + 1.5 * d)
+        cv2.circle(texture, texel(middle), int(round(1.5 * d / s)), ink, -1)
     if layout.logo:
-        other = centres[1] if len(centres) > 1 else centres[0] + [d * 4, 0.0]
-        direction = (other - centres[0]) / np.linalg.norm(other - centres[0])
         outer = 0.75 * d
         middle = centres[0] + direction * (radii[0] + layout.gap * d + outer)
         cv2.circle(texture, texel(middle), int(round(0.8 * outer / s)), ink,

@@ -50,7 +50,7 @@ class TrackerOptions:
     threshold_offset: float = 20.0          # adaptive threshold: dot pixels are this far above the local mean
     block_size: Optional[int] = None        # adaptive threshold window (odd); None: half the image height
     min_contrast: float = 20.0              # grey levels between a dot's interior and its surroundings
-    min_area_px: float = 12.0
+    min_area_px: float = 12.0               # pixels of a blob at the threshold (12: a dot 4 px across)
     max_area_fraction: float = 0.25         # of the image
     min_circularity: float = 0.96           # area / area of the ellipse of equal second moments
     min_convexity: float = 0.8              # area / area of the convex hull (pixel steps of thin dots: ~0.85)
@@ -61,10 +61,14 @@ class TrackerOptions:
     #                                         else is in the measurement, which would bias it: not used
     max_background_deviation: float = 0.25  # a ring pixel this far from the background plane (a fraction
     #                                         of the contrast) is not background
-    min_background_fraction: float = 0.5    # of the ring's pixels in the image: fewer background ones and
-    #                                         the dot is not measured (occluded, cluttered)
+    min_background_fraction: float = 0.25   # of the ring around a dot measured beside something else
+    #                                         (dot_segmentation): fewer background pixels and the dot is not
+    #                                         measured (occluded, cluttered; a dot in a print's corner: ~0.4)
     max_diameter_mismatch_px: float = 0.6   # a dot's equivalent diameter this far from the pose's (relative
     #                                         to the median dot): reported lost (cut by an occluder)
+    focal_uncertainty_rel: float = 0.2      # |f / f_true - 1| bound of the focal length (as the controller's
+    #                                         uncertainty_focal_rel), below 1: a target that is not planar
+    #                                         keeps a dot whose area fits the pose at a focal length within it
     edge_px: int = 3                        # the centroid disc reaches this far beyond the dot (edge, blur)
     ring_px: int = 3                        # width of the background ring around that disc
     search_margin_px: float = 1.5           # tracking: how far a dot may be off its predicted position
@@ -82,6 +86,9 @@ class TrackerOptions:
         size = self.block_size
         if size is not None and (not _is_integer(size) or size < 3 or size % 2 == 0):
             raise ConfigError(f'block_size: expected an odd integer >= 3, got {size!r}')
+        if not (isinstance(self.focal_uncertainty_rel, (int, float)) and 0 <= self.focal_uncertainty_rel < 1):
+            raise ConfigError(f'focal_uncertainty_rel: expected a number in [0, 1), got '
+                              f'{self.focal_uncertainty_rel!r}')
         if not isinstance(self.correct_perspective_bias, bool):
             raise ConfigError(f'correct_perspective_bias: expected true or false, got '
                               f'{self.correct_perspective_bias!r}')
@@ -172,7 +179,7 @@ class DotTracker:
                 reason = self._check_exposure(gray)
                 if reason:
                     return self._result('bad_image', reason, start)
-                blobs, start_pose, reason = self._order(self.measurer.detect(gray)[0], predicted)
+                blobs, start_pose, reason = self._order(gray, self.measurer.detect(gray)[0], predicted)
         else:
             reason = self._check_exposure(gray)
             if reason:
@@ -180,7 +187,7 @@ class DotTracker:
             candidates, clutter = self.measurer.detect(gray)
             if pose_hint is not None:
                 hint = np.asarray(pose_hint, dtype=float)
-                blobs, start_pose, reason = self._order(candidates, self.project(hint))
+                blobs, start_pose, reason = self._order(gray, candidates, self.project(hint))
             elif clutter or not candidates:
                 return self._result('lost', clutter or 'no dot found', start)
             elif len(candidates) < n or (len(candidates) > n and self._size_order is None):
@@ -197,16 +204,49 @@ class DotTracker:
             return self._result('ambiguous', reason, start)
         return self._finish(blobs, start, start_pose)
 
-    def _order(self, candidates: list, predicted: np.ndarray):
+    def _order(self, gray: np.ndarray, candidates: list, predicted: np.ndarray):
         """(blobs, pose or None, reason) by the prior (`order_by_prior`), and when that is ambiguous (the
-        prior is off, a blob is near a dot) by size if the dots' sizes tell them apart."""
+        prior is off, a blob is near a dot) by size if the dots' sizes tell them apart. A dot the
+        detection missed (merged at the threshold with a neighbour) is measured at its predicted position."""
         blobs, reason = order_by_prior(candidates, predicted)
+        if blobs is not None and any(b is None for b in blobs):
+            blobs = self._measure_missing(gray, blobs, predicted)
         if blobs is None and self._size_order is not None and len(candidates) >= len(self.target.points):
             ordered, pose, by_size = self._size_order.order(candidates, self.camera)
             if ordered is not None:
                 return ordered, pose, ''
             reason += f'; by size: {by_size}'
         return blobs, None, reason
+
+    def _measure_missing(self, gray: np.ndarray, blobs: list, predicted: np.ndarray) -> list:
+        """The blobs with each missing dot that is predicted inside the image measured there (within
+        twice search_margin_px and its gate; its semi-axes from `_expected_axes`)."""
+        inside = self._inside(predicted)
+        axes = self._expected_axes(blobs, predicted, inside)
+        if axes is None:
+            return blobs
+        margin, gates = 2 * self.options.search_margin_px, prediction_gates(predicted)
+        blobs = list(blobs)
+        for i in np.flatnonzero([b is None for b in blobs] & inside):
+            blob = self.measurer.measure(gray, predicted[i], *axes[i], margin)
+            if blob is not None and np.linalg.norm(blob.centroid - predicted[i]) < gates[i]:
+                blobs[i] = blob
+        return blobs
+
+    def _expected_axes(self, blobs: list, predicted: np.ndarray, inside: np.ndarray) -> Optional[list]:
+        """Semi-axes (a, b) of every dot: those of the found dots, scaled by diameter; none found, those
+        of a disc of the area that the homography of the predicted points gives it (planar targets,
+        every dot predicted inside the image; a from 1.5, b from 0.7 times its radius: tilts); else None."""
+        found = [(b, d) for b, d in zip(blobs, self.target.dot_diameters) if b is not None]
+        if found:
+            scale = statistics.median(b.semi_axes[0] / d for b, d in found)
+            ratio = statistics.median(b.semi_axes[1] / b.semi_axes[0] for b, _ in found)
+            return [(scale * d, scale * d * ratio) for d in self.target.dot_diameters]
+        if not (self.target.planar and inside.all()):
+            return None
+        points = undistort_pixels(self.camera, predicted)[0]
+        areas = predicted_areas(self.target, self.camera, points, None)
+        return None if areas is None else [(1.5 * r, 0.7 * r) for r in np.sqrt(areas / np.pi)]
 
     def _finish(self, blobs: list, start: float, start_pose: Optional[np.ndarray]) -> TrackResult:
         """Pose (from start_pose, else the last one, else from scratch), checks and the new track state."""
@@ -251,17 +291,34 @@ class DotTracker:
 
     def _occluded(self, blobs: list, image_px: np.ndarray, points: np.ndarray,
                   pose: PoseEstimate) -> np.ndarray:
-        """(n,) bool: the dots whose coverage area differs from the one the pose predicts, relative to
-        the median dot, by more than a change of max_diameter_mismatch_px of their equivalent diameter
-        (a dot cut by an occluder of the background's level: its centroid is biased, its area too)."""
-        predicted = predicted_areas(self.target, self.camera, points, pose.T_camera_target)
-        if predicted is None:
-            return np.zeros(len(blobs), dtype=bool)
-        areas = [b.area for b in blobs]
+        """(n,) bool: the dots whose coverage area differs from the one predicted, relative to the median
+        dot, by more than a change of max_diameter_mismatch_px of their equivalent diameter (a dot cut by
+        an occluder of the background's level: its centroid is biased, its area too). Planar targets: the
+        prediction is the homography's, which needs no intrinsics. Others: the pose's, which a focal length
+        error biases differently for each dot; a dot is occluded only if its area fits no focal length
+        within focal_uncertainty_rel of the camera's (the pose estimated again at both ends)."""
+        areas = np.array([b.area for b in blobs])
         if self.camera.has_distortion:
-            scale = undistort_pixels(self.camera, image_px, with_area_scale=True)[1]
-            areas = (np.array(areas) * scale).tolist()
+            areas = areas * undistort_pixels(self.camera, image_px, with_area_scale=True)[1]
+        odd = self._area_mismatch(areas, points, pose.T_camera_target, self.camera)
+        spread = self.options.focal_uncertainty_rel
+        scales = (1 - spread, 1 + spread) if odd.any() and not self.target.planar and spread > 0 else ()
+        for scale in scales:
+            camera = self.camera.with_intrinsics(fx=self.camera.fx * scale, fy=self.camera.fy * scale)
+            other = estimate_pose(points, self.target.points, camera, planar=False)
+            if other is not None:
+                odd &= self._area_mismatch(areas, points, other.T_camera_target, camera)
+        return odd
+
+    def _area_mismatch(self, areas: np.ndarray, points: np.ndarray, T_camera_target: np.ndarray,
+                       camera: PinholeCamera) -> np.ndarray:
+        """(n,) bool: the dots whose areas (undistorted px²) differ from those predicted for this pose and
+        camera by more than max_diameter_mismatch_px (see `_occluded`)."""
+        predicted = predicted_areas(self.target, camera, points, T_camera_target)
+        if predicted is None:
+            return np.zeros(len(areas), dtype=bool)
         # plain Python for a few dots: log(area / predicted) ≈ 2 δd / d for a change δd of the diameter d
+        areas = areas.tolist()
         mismatch = [math.log(a / p) for a, p in zip(areas, predicted.tolist())]
         middle = statistics.median(mismatch)
         limit = self.options.max_diameter_mismatch_px

@@ -10,7 +10,7 @@ in them (a print edge, a printed digit, another blob, the bright clutter around 
    core than to any other; every other pixel beyond that deviation, of either sign, is foreign;
 3. the background is a plane fitted to a ring ring_px wide, NEAR_PX beyond the dot's region, without
    the foreign pixels dilated by 1 px; the dot's level is the median of its region 2 px inside its
-   edge; 2 and 3 twice more with these;
+   edge; 2 and 3 once more with these unless they moved by less than SETTLED;
 4. the centroid, area and semi-axes are the coverage's moments over the dot's region dilated by
    NEAR_PX (its blur), minus the foreign pixels dilated by 1 px (not the dot's own) and minus their
    mirror image through the dot's centre (what is cut on one side is cut on the other: a symmetric
@@ -26,6 +26,9 @@ import numpy as np
 
 #: The background ring starts this far beyond the dot's region (c > max_background_deviation).
 NEAR_PX = 2
+#: The levels are settled (the segments are not computed again) when they moved by less than this
+#: fraction of the contrast.
+SETTLED = 0.02
 #: Foreign regions are dilated by this structuring element before they are cut out (their blur).
 _CUT = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 _DEEP = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
@@ -57,7 +60,7 @@ class SegmentedMeasurement:
         x0, y0, x1, y1 = max(round(x) - R, 0), max(round(y) - R, 0), \
             min(round(x) + R + 1, width), min(round(y) + R + 1, height)
         patch = gray[y0:y1, x0:x1].astype(np.float32) * self.sign
-        v, u = np.mgrid[y0:y1, x0:x1].astype(np.float32)
+        u, v = np.arange(x0, x1, dtype=np.float32)[None, :], np.arange(y0, y1, dtype=np.float32)[:, None]
         r = np.hypot(u - x, v - y)
         interior = r <= max(b - margin - 1.0, 1.0)
         annulus = (r > a + margin + 0.5) & (r <= a + margin + 2.5)
@@ -66,16 +69,21 @@ class SegmentedMeasurement:
         foreground = float(np.median(patch[interior]))
         plane = np.full_like(patch, float(np.median(patch[annulus])))
         centre_index = min(round(y), y1 - 1) - y0, min(round(x), x1 - 1) - x0
-        for _ in range(3):
+        levels = None
+        for step in range(3):
             contrast = foreground - float(plane[centre_index])
             if contrast < o.min_contrast:
                 return None
             coverage = (patch - plane) / contrast
+            if step == 2 or (levels is not None and max(abs(foreground - levels[0]), abs(
+                    float(plane[centre_index]) - levels[1])) <= SETTLED * contrast):
+                break             # the coverage of the last levels, in the last segments
+            levels = foreground, float(plane[centre_index])
             segments = self._segments(coverage, r, b + margin)
             if segments is None:
                 return None
             dot, region, ring, nominal = segments
-            if ring.sum() < max(o.min_background_fraction * nominal, 6):
+            if np.count_nonzero(ring) < max(o.min_background_fraction * nominal, 6):
                 return None       # too little background left around the dot: occluded, cluttered
             plane = _background_plane(patch, u - x, v - y, ring)
             foreground = _interior_level(patch, dot)
@@ -96,16 +104,27 @@ class SegmentedMeasurement:
         nearest = np.unravel_index(int(np.argmin(near)), near.shape)
         if not near[nearest] <= reach:
             return None
-        _, labels = cv2.distanceTransformWithLabels(1 - core, cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_CCOMP)
         above = coverage > o.max_background_deviation
-        mine = (above & (labels == labels[nearest])).astype(np.uint8)
-        _, parts = cv2.connectedComponents(mine, connectivity=4)
-        dot = (parts == parts[nearest]).astype(np.uint8)     # (a neighbour whose core is out of the patch)
+        dot = _component(above, nearest)
+        _, cores = cv2.connectedComponents(core, connectivity=4)
+        if ((dot > 0) & (core > 0) & (cores != cores[nearest])).any():     # another core in the region
+            _, labels = cv2.distanceTransformWithLabels(1 - core, cv2.DIST_L2, 3,
+                                                        labelType=cv2.DIST_LABEL_CCOMP)
+            dot = _component(above & (labels == labels[nearest]), nearest)
         foreign = (above & (dot == 0)) | (coverage < -o.max_background_deviation)
         cut = (cv2.dilate(foreign.astype(np.uint8), _CUT) > 0) & (dot == 0)
-        region = (cv2.dilate(dot, self._inner) > 0) & ~cut & ~_mirrored(cut, dot)
-        ring = (cv2.dilate(dot, self._outer) > 0) & (cv2.dilate(dot, self._inner) == 0)
-        return dot, region.astype(np.float32), ring & ~cut, int(ring.sum())
+        grown = cv2.dilate(dot, self._inner) > 0
+        region = grown & ~cut
+        if (region != grown).any():    # something is cut out of the region: its mirror image too
+            region &= ~_mirrored(cut & grown, dot)
+        ring = (cv2.dilate(dot, self._outer) > 0) & ~grown
+        return dot, region.astype(np.float32), ring & ~cut, int(np.count_nonzero(ring))
+
+
+def _component(mask: np.ndarray, seed: tuple) -> np.ndarray:
+    """The 4-connected region of `mask` holding `seed` (uint8 0/1)."""
+    _, parts = cv2.connectedComponents(mask.astype(np.uint8), connectivity=4)
+    return (parts == parts[seed]).astype(np.uint8)
 
 
 def _interior_level(patch: np.ndarray, dot: np.ndarray) -> float:
@@ -133,11 +152,15 @@ def _mirrored(mask: np.ndarray, dot: np.ndarray) -> np.ndarray:
 def _background_plane(patch: np.ndarray, du: np.ndarray, dv: np.ndarray, ring: np.ndarray) -> np.ndarray:
     """The least-squares plane a + b·du + c·dv through the ring's pixels, over the patch (their mean
     when they lie on a line)."""
-    count = int(ring.sum())
-    design = np.stack((np.ones(count, np.float32), du[ring], dv[ring]), axis=1)
-    coefficients, _, rank, _ = np.linalg.lstsq(design, patch[ring], rcond=None)
-    if rank < 3:
-        coefficients = np.array([float(np.mean(patch[ring])), 0.0, 0.0])
+    rows, cols = np.nonzero(ring)
+    su, sv = np.broadcast_to(du, ring.shape)[rows, cols], np.broadcast_to(dv, ring.shape)[rows, cols]
+    values = patch[rows, cols]
+    design = np.stack((np.ones_like(su), su, sv))
+    normal = design @ design.T
+    if np.linalg.det(normal) > 1e-9 * len(values) * normal[1, 1] * normal[2, 2]:
+        coefficients = np.linalg.solve(normal, design @ values)
+    else:
+        coefficients = np.array([float(values.mean()), 0.0, 0.0])
     return (coefficients[0] + coefficients[1] * du + coefficients[2] * dv).astype(np.float32)
 
 

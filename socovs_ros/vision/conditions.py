@@ -43,6 +43,8 @@ CONDITIONS = {
     'digits 1 d': (replace(CLEAN, print_layout=PrintLayout(digits=True)), False, True),
     'digits 0.5 d': (replace(CLEAN, print_layout=PrintLayout(digits=True, gap=0.5)), False, True),
     'logo 1 d': (replace(CLEAN, print_layout=PrintLayout(logo=True)), False, True),
+    'digits 0.2 d': (replace(CLEAN, print_layout=PrintLayout(digits=True, gap=0.2)), False, True),
+    'large disc 0.3 d': (replace(CLEAN, print_layout=PrintLayout(disc=True, gap=0.3)), False, True),
     'second target 1 d': (replace(CLEAN, print_layout=PrintLayout(second_target=True)), False, False),
     'motion blur 4 px': (replace(CLEAN, motion_blur_px=4.0, motion_direction_deg=20.0), False, True),
     'defocus σ 1.5 px': (replace(CLEAN, blur_sigma=1.5), False, True),
@@ -50,6 +52,8 @@ CONDITIONS = {
     'lighting gradient 1.0': (replace(CLEAN, lighting_gradient=1.0), False, True),
     'JPEG quality 40': (replace(CLEAN, jpeg_quality=40), False, True),
     'noise σ 8': (replace(CLEAN, noise_sigma=8.0), False, True),
+    'noise σ 5 + motion blur 2 px + defocus σ 0.6 px': (replace(
+        CLEAN, noise_sigma=5.0, motion_blur_px=2.0, motion_direction_deg=60.0, blur_sigma=0.6), False, True),
     'edge 1 d + digits + JPEG 60 + vignetting': (replace(
         CLEAN, print_layout=PrintLayout(print_margin=1.0, digits=True), jpeg_quality=60, vignetting=0.4),
         False, True),

@@ -124,3 +124,25 @@ def test_a_focal_length_20_percent_off_loses_no_dot(images, reference, focal_err
     assert np.mean([r.status == 'ok' for r in results]) >= 0.95, reasons
     assert not any('occluded' in r.reason for r in results)
     assert order_flips(results, reference) == 0
+
+
+def covered(image: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The frame with the tracked face painted over in the face's own black (6 px beyond its dots)."""
+    out = image.copy()
+    (x0, y0), (x1, y1) = (points.min(axis=0) - 6).astype(int), (points.max(axis=0) + 6).astype(int)
+    out[y0:y1, x0:x1] = 40
+    return out
+
+
+@pytest.mark.parametrize('hidden', [[40], [20, 21, 22], [60, 61, 62, 63, 64], list(range(30, 40))],
+                         ids=['1 frame', '3 frames', '5 frames beside the second face', '10 frames'])
+def test_a_hidden_face_is_found_again_and_its_copies_do_not_capture_the_track(images, reference, hidden):
+    """The tracked face is painted over for some frames while the cube's other faces (copies of the same
+    dots) stay in view: those frames are not ok and report no dot of another face as one of its own,
+    and the face is found again afterwards in its order (the last good pose, moved onto the dots)."""
+    results = track([covered(image, reference[k]) if k in hidden else image
+                     for k, image in enumerate(images)])
+    assert not any(results[k].status == 'ok' for k in hidden)
+    assert order_flips(results, reference) == 0
+    others = [r for k, r in enumerate(results) if k not in hidden]
+    assert np.mean([r.status == 'ok' for r in others]) >= 0.95, [r.reason for r in others if r.status != 'ok']

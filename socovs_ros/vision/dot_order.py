@@ -1,8 +1,9 @@
 """Dot order: which measured blob is which target dot.
 
-By a prior (`order_by_prior`: predicted image positions, from the previous frame or a pose hint):
-the nearest blob within half the distance to the neighbouring prediction, when every other one there
-is clearly farther (a logo or another target's dot beside a dot: the ratio test of feature matching).
+By a prior (`order_by_prior`: predicted image positions, from the previous frame or a pose hint,
+first moved onto the blobs by `shift_to_candidates`): the nearest blob within half the distance to
+the neighbouring prediction, when every other one there is clearly farther (a logo or another
+target's dot beside a dot: the ratio test of feature matching).
 By size (`SizeOrder`, dots of distinct diameters, no prior): blobs sorted by area, checked against
 the sizes that the pose of that order predicts; when that fails, every order of up to
 MAX_POINTS_FOR_ORDER_SEARCH dots is tried and only a unique fit is accepted. More blobs than dots (a
@@ -31,6 +32,8 @@ MAX_SUBSETS = 15
 #: from the prediction, plus MATCH_SLACK_PX.
 MATCH_RATIO = 2.0
 MATCH_SLACK_PX = 3.0
+#: A prior is moved onto the blobs by at most this many times the median half-spacing of its dots.
+MAX_SHIFT_GATES = 6.0
 
 
 def order_by_prior(candidates: list, predicted: np.ndarray):
@@ -47,6 +50,33 @@ def order_by_prior(candidates: list, predicted: np.ndarray):
                           f'({near[0][0]:.1f} and {near[1][0]:.1f} px away)')
         blobs.append(candidates[near[0][1]] if near else None)
     return blobs, ''
+
+
+def shift_to_candidates(candidates: list, predicted: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """The predicted positions moved by the shortest translation that brings every one `inside` the
+    image within its gate of a blob, if they are not there already (a prior a few frames old, the target
+    moved since: unmoved, each prediction would take its neighbour's blob, the order shifted along the
+    target's rows); unmoved when no translation does (the target is hidden: a part of another copy is
+    not taken). Tried: the translations that put one predicted dot on one blob, at most MAX_SHIFT_GATES
+    gates long."""
+    if not candidates or inside.sum() < 2:
+        return predicted
+    points, blobs = predicted[inside], np.array([b.centroid for b in candidates])
+    gates = np.array(prediction_gates(predicted))[inside]
+    shifts = (blobs[None, :, :] - points[:, None, :]).reshape(-1, 2)
+    shifts = np.vstack(([[0.0, 0.0]], shifts[np.hypot(*shifts.T) <= MAX_SHIFT_GATES * np.median(gates)]))
+    inliers = np.concatenate([_inliers(points + chunk[:, None, :], blobs, gates)
+                              for chunk in np.array_split(shifts, max(1, len(shifts) // 256))])
+    if inliers.max() < len(points) or inliers[0] == len(points):
+        return predicted  # no translation brings every dot onto a blob (the target is hidden), or none needed
+    best = np.flatnonzero(inliers == inliers.max())
+    return predicted + shifts[best[np.argmin(np.hypot(*shifts[best].T))]]
+
+
+def _inliers(moved: np.ndarray, blobs: np.ndarray, gates: np.ndarray) -> np.ndarray:
+    """(s,) how many of the s sets of moved points (s, n, 2) have a blob (m, 2) within their gate (n,)."""
+    nearest = np.min(np.sum((moved[:, :, None, :] - blobs[None, None, :, :]) ** 2, axis=3), axis=2)
+    return np.sum(nearest < gates[None, :] ** 2, axis=1)
 
 
 def prediction_gates(predicted: np.ndarray) -> list:

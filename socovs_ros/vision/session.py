@@ -1,11 +1,12 @@
 """The tracker's call pattern over a stream of images (the feature_tracker node's, socovs-track's
 sequence and bag modes, the condition runs): a prior only when there is no track, and only while recent.
 
-While the tracker has a track (the previous frame gave a pose, even with some dots lost) it follows
-it, predicting the lost dots from that pose. Otherwise the dots are ordered by
-the newest prior: the operator's hint (from `start`) or the last good pose (from when it was
-measured), each for `prior_timeout` seconds; after that, from scratch (by size, when the dots' sizes
-tell them apart; identical dots then stay 'ambiguous' rather than guessed).
+While the tracker has a track (the previous frame gave a pose from at least half of the dots, some
+perhaps lost) it follows it, predicting the lost dots from that pose. Otherwise the dots are ordered
+by the newest prior: the operator's hint (from `start`) or the last good pose (of a frame with every
+dot measured, from when it was measured), each for `prior_timeout` seconds; after that, from scratch
+(by size, when the dots' sizes tell them apart; identical dots then stay 'ambiguous' rather than
+guessed).
 """
 import math
 from typing import Optional
@@ -36,6 +37,6 @@ class TrackingSession:
             self.prior, prior, kind = None, None, 'none'    # stale: detect from scratch from now on
         result: TrackResult = self.tracker.process(image, encoding, pose_hint=prior)
         self.tracking = result.status == 'ok' and result.pose is not None and not result.lost.any()
-        if self.tracker.has_track and result.pose is not None:
+        if self.tracking:
             self.prior = (result.pose.T_camera_target, now, 'previous')
         return result, kind

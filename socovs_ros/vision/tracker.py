@@ -32,7 +32,8 @@ from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform_points
 from socovs_ros.vision.dot_measurement import DotMeasurer
-from socovs_ros.vision.dot_order import SizeOrder, order_by_prior, predicted_areas, prediction_gates
+from socovs_ros.vision.dot_order import (SizeOrder, order_by_prior, predicted_areas, prediction_gates,
+                                         shift_to_candidates)
 from socovs_ros.vision.encodings import ImageFormatError, to_mono8
 from socovs_ros.vision.pose_estimation import (MAX_RELATIVE_REPROJECTION_ERROR, POSE_METHODS, PoseEstimate,
                                                estimate_pose, refine_pose, undistort_pixels)
@@ -207,7 +208,9 @@ class DotTracker:
     def _order(self, gray: np.ndarray, candidates: list, predicted: np.ndarray):
         """(blobs, pose or None, reason) by the prior (`order_by_prior`), and when that is ambiguous (the
         prior is off, a blob is near a dot) by size if the dots' sizes tell them apart. A dot the
-        detection missed (merged at the threshold with a neighbour) is measured at its predicted position."""
+        detection missed (merged at the threshold with a neighbour) is measured at its predicted position.
+        The prior is first moved onto the blobs (`shift_to_candidates`: the target moved while lost)."""
+        predicted = shift_to_candidates(candidates, predicted, self._inside(predicted))
         blobs, reason = order_by_prior(candidates, predicted)
         if blobs is not None and any(b is None for b in blobs):
             blobs = self._measure_missing(gray, blobs, predicted)
@@ -266,8 +269,8 @@ class DotTracker:
             return self._result('lost', f'pose failed: {pose.failure} (the dot order or a detection is '
                                 'wrong)', start)
         found_count = int(found.sum())
-        if found_count < min(3, n) or (found_count == n and pose is None):
-            self.reset()
+        if found_count < max(min(3, n), (n + 1) // 2) or (found_count == n and pose is None):
+            self.reset()      # fewer than half the dots: perhaps another copy of the target, start again
             reason = 'pose estimation failed' if found_count == n else f'{n - found_count} of {n} dots lost'
             return self._result('lost', reason, start)
         previous = self._last_px

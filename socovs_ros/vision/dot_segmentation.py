@@ -15,8 +15,9 @@ in them (a print edge, a printed digit, another blob, the bright clutter around 
    NEAR_PX (its blur), minus the foreign pixels dilated by 1 px (not the dot's own) and minus their
    mirror image through the dot's centre (what is cut on one side is cut on the other: a symmetric
    dot's centroid stays unbiased).
-The dot itself must be whole: a region that reaches beyond the dot's expected size (a blob touching
-it, an occluder of the dot's level) is not measured (None), nor one with less than
+The dot itself must be whole and solid: a core with a hole (a ring of a logo), a region that reaches
+beyond the dot's expected size (a blob touching it, an occluder of the dot's level) is not measured
+(None), nor one with less than
 min_background_fraction of its ring left as background.
 """
 import math
@@ -95,18 +96,23 @@ class SegmentedMeasurement:
     def _segments(self, coverage: np.ndarray, r: np.ndarray, reach: float):
         """(the dot's region (uint8), the measurement region (float32 0/1), the background ring (bool),
         the ring's size before the foreign pixels are cut) of a coverage patch; None when no dot core
-        (c > 1/2) is within `reach` of the centre. Each pixel above max_background_deviation belongs to
-        the nearest core (a blurred neighbour 2 px away meets the dot below 1/2): the dot's, connected to
-        it, are its region; the others and those darker than the background by that much are foreign."""
+        (c > 1/2) is within `reach` of the centre, or when that core has a hole (a ring, not a dot).
+        Each pixel above max_background_deviation belongs to the nearest core (a blurred neighbour 2 px
+        away meets the dot below 1/2): the dot's, connected to it, are its region; the others and those
+        darker than the background by that much are foreign."""
         o = self.options
         core = (coverage > 0.5).astype(np.uint8)
         near = np.where(core > 0, r, np.inf)
         nearest = np.unravel_index(int(np.argmin(near)), near.shape)
         if not near[nearest] <= reach:
             return None
+        _, cores = cv2.connectedComponents(core, connectivity=4)
+        own = (cores == cores[nearest]).astype(np.uint8)
+        _, hierarchy = cv2.findContours(own, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+        if len(hierarchy[0]) > 1:
+            return None           # the core has a hole: a ring (a logo), not a dot
         above = coverage > o.max_background_deviation
         dot = _component(above, nearest)
-        _, cores = cv2.connectedComponents(core, connectivity=4)
         if ((dot > 0) & (core > 0) & (cores != cores[nearest])).any():     # another core in the region
             _, labels = cv2.distanceTransformWithLabels(1 - core, cv2.DIST_L2, 3,
                                                         labelType=cv2.DIST_LABEL_CCOMP)

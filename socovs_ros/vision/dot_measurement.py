@@ -103,14 +103,11 @@ class DotMeasurer:
         known to within `margin` px of its position); None if no such dot is there, whole and contrasted.
 
         Coverage c = (I - bg)/(fg - bg) summed over the disc of radius a + margin + edge_px around the
-        centre, bg a plane fitted to the ring outside it, fg one fitted to the disc of radius
-        b - margin - 1.5 inside the dot. When the result is farther than RECENTRE_PX (and `margin`) from
-        `centre`, measured again around the result (3 tries). Only the stencil's pixels are read. When
-        something else is in the ring or the disc: `dot_segmentation` instead (the dot measured without it).
-        """
-        o = self.options
-        sign = -1.0 if self.dark else 1.0
-        height, width = gray.shape
+        centre, bg a plane fitted to the ring outside it, fg one fitted to the disc of radius b - margin
+        - 1.5 inside the dot; measured again around the result when it is farther than RECENTRE_PX (and
+        `margin`) (3 tries). Only the stencil's pixels are read. Something else in the ring or the
+        disc: `dot_segmentation` instead (the dot measured without it)."""
+        o, sign, (height, width) = self.options, -1.0 if self.dark else 1.0, gray.shape
         x, y = float(centre[0]), float(centre[1])
         expected = a + 1.0        # the largest semi-axis the dot may have grown to
         given = (x, y), a, b, margin

@@ -1,10 +1,12 @@
 """The tracker's call pattern over a stream of images (the feature_tracker node's, socovs-track's
 sequence and bag modes, the condition runs): a prior only when there is no track, and only while recent.
 
-While the previous frame was ok the tracker follows its own track. Otherwise the dots are ordered by
-the newest prior: the operator's hint (from `start`) or the last good pose (from when it was
-measured), each for `prior_timeout` seconds; after that, from scratch (by size, when the dots' sizes
-tell them apart; identical dots then stay 'ambiguous' rather than guessed).
+While the tracker has a track (the previous frame gave a pose from at least half of the dots, some
+perhaps lost) it follows it, predicting the lost dots from that pose. Otherwise the dots are ordered
+by the newest prior: the operator's hint (from `start`) or the last good pose (of a frame with every
+dot measured, from when it was measured), each for `prior_timeout` seconds; after that, from scratch
+(by size, when the dots' sizes tell them apart; identical dots then stay 'ambiguous' rather than
+guessed).
 """
 import math
 from typing import Optional
@@ -27,7 +29,7 @@ class TrackingSession:
     def process(self, image: np.ndarray, encoding: str, now: float,
                 prior_timeout: float = math.inf) -> tuple:
         """(TrackResult, what ordered the dots: one of PRIOR_KINDS) for the image taken at `now` (s)."""
-        if self.tracking:
+        if self.tracker.has_track:
             prior, kind = None, 'previous_frame'
         elif self.prior is not None and now - self.prior[1] <= prior_timeout:
             prior, kind = self.prior[0], self.prior[2]

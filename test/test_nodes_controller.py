@@ -510,6 +510,20 @@ def test_lambda_and_gain_are_checked_while_the_time_constant_replaces_them(harne
     assert h.set(convergence_time_constant=0.0)[0].successful      # no invalid λ or gain left behind
 
 
+@pytest.mark.parametrize('name', ['lambda', 'gain'])
+def test_a_rate_that_the_time_constant_would_override_is_refused_not_ignored(harness, name):
+    h = harness(convergence_time_constant=2.0)
+    before = h.node.settings.config.error_reduction_rate
+    result, = h.set(**{name: 0.5})
+    assert not result.successful and 'has no effect while convergence_time_constant' in result.reason
+    assert h.node.settings.config.error_reduction_rate == before
+    results = h.node.set_parameters_atomically([Parameter('convergence_time_constant', value=0.0),
+                                                Parameter(name, value=0.5)])
+    assert results.successful, results.reason          # both in one call: the rate knob changes hands
+    config = h.node.settings.config
+    assert (config.error_reduction_rate if name == 'lambda' else config.gain) == 0.5
+
+
 @pytest.mark.parametrize('name, value, words', [
     ('feature_timeout', 60.0, 'out of range'), ('linear_velocity_limit', 0.0, 'out of range'),
     ('angular_velocity_limit', 0.0, 'out of range'), ('working_range_m', [1.0, 0.5], 'working_range_m:'),

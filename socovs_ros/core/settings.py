@@ -85,6 +85,17 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
                     features_parameter(values['desired_features'], n_points), joints.validate())
 
 
+def live_change_problem(values: dict, changes: dict) -> str:
+    """Why a live set cannot take effect ('' when it can): lambda or gain set while a
+    convergence_time_constant > 0 replaces them (one rate knob at a time, never silently ignored)."""
+    tau = changes.get('convergence_time_constant', values['convergence_time_constant'])
+    ignored = [name for name in ('lambda', 'gain') if name in changes and changes[name] != values[name]]
+    if ignored and tau > 0:
+        return (f'{ignored[0]}: has no effect while convergence_time_constant is {tau:g} s (it sets λ and '
+                'the gain); set convergence_time_constant to 0 in the same call to use it')
+    return ''
+
+
 def _rates(values: dict, dt: float):
     """(λ, gain) in use: lambda and gain, or those of convergence_time_constant τ > 0 (both checked)."""
     if not 0.0 < values['lambda'] < 1.0:

@@ -41,9 +41,10 @@ class LiveParameters:
     """Declares `specs` on `node`; keeps `values` (name -> value) and `settings` (the built object)."""
 
     def __init__(self, node, specs: Sequence[Spec], build: Callable[[Dict[str, Any]], Any],
-                 apply: Callable[[Any], None]):
+                 apply: Callable[[Any], None], change_problem: Callable[[dict, dict], str] = None):
         self.specs = {s.name: s for s in specs}
         self._node, self._build, self._apply = node, build, apply
+        self._change_problem = change_problem    # (values, changes) -> why a live set cannot take effect
         self.values: Dict[str, Any] = declare(node, specs)
         self.settings = build(dict(self.values))
         node.add_on_set_parameters_callback(self._validate)
@@ -66,6 +67,9 @@ class LiveParameters:
             for name, value in changes.items():
                 check_choice(self.specs[name], value)
             self._build({**self.values, **changes})
+            problem = self._change_problem(self.values, changes) if self._change_problem else ''
+            if problem:
+                raise ConfigError(problem)
         except ConfigError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)

@@ -36,7 +36,7 @@ from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.robot import RobotModel
 from socovs_ros.core.schema import CONTROLLER
 from socovs_ros.core.session import ServoSession
-from socovs_ros.core.settings import Settings, build_settings, pose_parameter
+from socovs_ros.core.settings import Settings, build_settings, live_change_problem, pose_parameter
 from socovs_ros.core.supervisor import Decision, ServoState
 from socovs_ros.nodes.conversions import (DESCRIPTION_QOS, RECORD_QOS, CameraInfoReader, InputGuard,
                                           MalformedMessage, check_stamp, diagnostic, diagnostic_values,
@@ -70,7 +70,7 @@ class VisualServoControllerNode(Node):
         self.timer, self.last_diagnostics = None, -math.inf
         self.session = None
         self.params = LiveParameters(self, [s for s in CONTROLLER if not s.read_only], self._build_settings,
-                                     self._apply)
+                                     self._apply, live_change_problem)
         self.session = ServoSession(self.params.settings, self.target_points, space=self.space,
                                     scenario_goal_pose=scenario_pose,
                                     hand_eye=pose_parameter(fixed['hand_eye'], 'hand_eye'),

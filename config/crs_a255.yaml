@@ -4,7 +4,11 @@
 # joint_state_broadcaster) and robot_state_publisher with config/robots/crs_a255.urdf (see
 # docs/real_robot.md), e.g.
 #   feature_tracker --ros-args --params-file config/crs_a255.yaml -r camera/image_raw:=/camera/image_raw ...
+#   command_watchdog --ros-args --params-file config/crs_a255.yaml
 #   visual_servo_controller --ros-args --params-file config/crs_a255.yaml
+# The controller's commands go to command_watchdog (visual_servo_controller/commands), which forwards
+# them to forward_velocity_controller/commands and zeros the arm when they or the controller's ~/status
+# stop: the JointGroupVelocityController has no timeout and would hold the last command.
 # then teach the goal by showing (put the camera at the goal, call ~/capture_goal) or set desired_pose,
 # and enable with ~/enable (start_enabled is false: nothing moves before that call).
 #
@@ -15,17 +19,45 @@
 /**:
   ros__parameters:
     target_file: crs_a255_dots     # config/targets/crs_a255_dots.yaml: four dots on a 30 mm square
-    twist_topic: servo_node/delta_twist_cmds
+    twist_topic: servo_node/delta_twist_cmds   # the arm's twist input (camera space), the watchdog's output
+    # Read by the controller and the watchdog alike (the watchdog checks the commands against them).
+    # MoveIt Servo halts when commands are more than 0.1 s apart: publish well above 10 Hz.
+    rate_hz: 30.0
+    # Joint space: SOCO plans the joint velocity q̇ of the arm, the camera twist is v = J(q) q̇ (the range
+    # of the arm's Jacobian, whatever its posture), with the joint speed limits of the URDF and its joint
+    # ranges over the tick (q_lo + margin <= q + q̇Δt <= q_hi - margin) as constraints; the joint
+    # velocities go to forward_velocity_controller/commands (std_msgs/Float64MultiArray, the model's
+    # joint order: waist, shoulder, elbow, wrist_pitch, tool_roll) through the watchdog, which zeros a
+    # command beyond the URDF's speed limits; the joint positions come from joint_states
+    # (joint_state_broadcaster); joint_states older than joint_state_timeout stop the arm.
+    space: joint
+    robot_description_file: ''     # '': the URDF from robot_description (robot_state_publisher's topic)
+    base_link: base_link           # the chain of config/robots/crs_a255.urdf
+    tip_link: tool0
+    # Conservative limits of the camera twist (per axis; in joint space too, as rows on J q̇): above
+    # what τ = 7.9 s needs for the paper's tasks (65-75 mm and 60 deg: about 0.01 m/s and 0.13 rad/s at
+    # the start), far below what the arm can do. SOCO with limits that cannot reach the error reduction
+    # λ reports 'infeasible' and stops (fault). In camera space the watchdog zeros a twist beyond them.
+    linear_velocity_limit: 0.03
+    angular_velocity_limit: 0.2
 
 feature_tracker:
   ros__parameters:
     max_image_age: 0.2
 
+command_watchdog:
+  ros__parameters:
+    command_timeout: 0.0           # two periods of rate_hz: 67 ms
+    heartbeat_timeout: 0.5         # the controller's ~/status comes with every tick
+    joint_input: visual_servo_controller/commands
+    joint_controller: forward_velocity_controller
+    twist_input: visual_servo_controller/twist
+
 visual_servo_controller:
   ros__parameters:
     method: soco
-    # MoveIt Servo halts when commands are more than 0.1 s apart: publish well above 10 Hz.
-    rate_hz: 30.0
+    joint_controller: visual_servo_controller   # joint space: to command_watchdog on <this>/commands
+    twist_topic: visual_servo_controller/twist  # camera space: to command_watchdog
     # λ = 0.975 is the paper's trade-off between speed and accuracy, at its 200 ms tick. At 30 Hz the same
     # convergence speed is τ = -0.2 / ln(0.975) = 7.9 s, i.e. λ = exp(-Δt/τ) = 0.9958 per 33 ms tick;
     # convergence_time_constant applies it at any rate_hz (and gain = 1 - λ for IBVS/PBVS). Set it to 0.0
@@ -34,17 +66,6 @@ visual_servo_controller:
     gain: 0.075                    # the paper's IBVS/PBVS gain at 30 ms
     convergence_time_constant: 7.9
     alpha: -1.0                    # eq. (5.1) at the first tick
-    # Joint space: SOCO plans the joint velocity q̇ of the arm, the camera twist is v = J(q) q̇ (the range
-    # of the arm's Jacobian, whatever its posture), with the joint speed limits of the URDF and its joint
-    # ranges over the tick (q_lo + margin <= q + q̇Δt <= q_hi - margin) as constraints; the joint
-    # velocities go to forward_velocity_controller/commands (std_msgs/Float64MultiArray, the model's
-    # joint order: waist, shoulder, elbow, wrist_pitch, tool_roll), the joint positions come from
-    # joint_states (joint_state_broadcaster); joint_states older than joint_state_timeout stop the arm.
-    space: joint
-    robot_description_file: ''     # '': the URDF from robot_description (robot_state_publisher's topic)
-    base_link: base_link           # the chain of config/robots/crs_a255.urdf
-    tip_link: tool0
-    joint_controller: forward_velocity_controller
     joint_state_timeout: 0.2
     # The bound on q + q̇Δt holds one tick ahead; the arm moves on while an image and a command travel.
     # Through the mock (a255_border_rot90, τ = 2 s, joints up to 0.8 rad/s) a joint came 0.008 rad
@@ -68,12 +89,6 @@ visual_servo_controller:
     # an ω_y, the driver executes the least-squares approximation of the masked twist, and the error
     # cone (3.17) and the bounds (3.22) no longer hold for the motion that happens (docs/joint_space.md).
     axis_mask: [true, true, true, true, false, true]
-    # Conservative limits of the camera twist (per axis; in joint space too, as rows on J q̇): above
-    # what τ = 7.9 s needs for the paper's tasks (65-75 mm and 60 deg: about 0.01 m/s and 0.13 rad/s at
-    # the start), far below what the arm can do. SOCO with limits that cannot reach the error reduction
-    # λ reports 'infeasible' and stops (fault).
-    linear_velocity_limit: 0.03
-    angular_velocity_limit: 0.2
     image_bounds: [10.0, 10.0, 630.0, 470.0]
     feature_timeout: 0.2
     converged_feature_px: 0.5

@@ -2,7 +2,7 @@
 
     ros2 launch socovs_ros socovs_mock.launch.py case:=case3_rot180 method:=soco start_enabled:=true
 
-Starts the same three nodes with the same parameters as `socovs-demo` (config/mock_demo.yaml plus the
+Starts the same four nodes (controller -> command_watchdog -> mock) with the same parameters as `socovs-demo` (config/mock_demo.yaml plus the
 case's overrides from socovs_ros.tools.loop_parameters), without the recorder. With
 start_enabled:=false, enable with `ros2 service call /visual_servo_controller/enable std_srvs/srv/SetBool
 "{data: true}"`.
@@ -35,6 +35,8 @@ def nodes(context):
         Node(package='socovs_ros', executable='mock_camera_robot', name='mock_camera_robot', output='screen',
              parameters=params),
         Node(package='socovs_ros', executable='feature_tracker', name='feature_tracker', output='screen',
+             parameters=params),
+        Node(package='socovs_ros', executable='command_watchdog', name='command_watchdog', output='screen',
              parameters=params),
         Node(package='socovs_ros', executable='visual_servo_controller', name='visual_servo_controller',
              output='screen', parameters=params),

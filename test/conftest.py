@@ -11,7 +11,7 @@ Fixtures:
   socovs-demo and the benchmarks use too), with this process's environment set for it; released after.
 - `recorder`: a LoopRecorder (in-process rclpy node recording the loop's topics, calling its services)
   on `ros_domain`.
-- `loop`: `loop(case, method, extra, ...)` starts the three nodes as processes with a recorder on a
+- `loop`: `loop(case, method, extra, ...)` starts the four nodes (controller -> command_watchdog -> mock) as processes with a recorder on a
   private domain (`Loop`); every loop started is stopped after the test.
 """
 import pytest
@@ -77,7 +77,7 @@ def recorder(ros_domain):
 
 
 class Loop:
-    """The three nodes on a private domain; `fast`: τ = 1 s (FAST) instead of the parameters file's."""
+    """The four nodes on a private domain; `fast`: τ = 1 s (FAST) instead of the parameters file's."""
 
     def __init__(self, case, method, extra=None, params_file='mock_demo.yaml', mock=None, tracker=None,
                  log_dir=None, fast=True):

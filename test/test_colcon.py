@@ -11,7 +11,7 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 COLCON = shutil.which('colcon', path=str(pathlib.Path(sys.executable).parent)) or shutil.which('colcon')
-NODES = ('feature_tracker', 'visual_servo_controller', 'mock_camera_robot')
+NODES = ('feature_tracker', 'visual_servo_controller', 'mock_camera_robot', 'command_watchdog')
 
 
 def colcon(args, workspace):

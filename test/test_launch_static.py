@@ -40,7 +40,7 @@ def test_every_node_is_a_console_script_of_this_package_named_like_in_the_params
     scripts = console_scripts()
     node_sections = set(yaml.safe_load((ROOT / 'config' / 'mock_demo.yaml').read_text())) - {'/**'}
     nodes = calls('Node')
-    assert len(nodes) == 3
+    assert len(nodes) == 4
     for node in nodes:
         assert keyword(node, 'package') == 'socovs_ros'
         assert keyword(node, 'executable') in scripts

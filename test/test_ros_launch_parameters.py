@@ -8,6 +8,8 @@ from pathlib import Path
 
 import yaml
 
+from socovs_ros.tools.loop_parameters import SHARED_WITH_WATCHDOG
+
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -49,15 +51,32 @@ def launched_nodes(monkeypatch, **arguments):
 
 def test_launch_hands_every_node_the_demo_file_then_its_case_section(monkeypatch):
     nodes = launched_nodes(monkeypatch, case='exp3_rot60', method='ibvs')
-    assert set(nodes) == {'mock_camera_robot', 'feature_tracker', 'visual_servo_controller'}
+    assert set(nodes) == {'mock_camera_robot', 'feature_tracker', 'command_watchdog', 'visual_servo_controller'}
     for name, node in nodes.items():
         demo_file, case_file = node['parameters']
         assert Path(demo_file) == ROOT / 'config' / 'mock_demo.yaml'
         section = yaml.safe_load(Path(case_file).read_text())[name]['ros__parameters']
-        assert section['scenario'].endswith('exp3_rot60.yaml')
-    controller = yaml.safe_load(Path(nodes['visual_servo_controller']['parameters'][1]).read_text())
-    assert controller['visual_servo_controller']['ros__parameters']['method'] == 'ibvs'
-    assert controller['visual_servo_controller']['ros__parameters']['start_enabled'] is True
+        if name != 'command_watchdog':
+            assert section['scenario'].endswith('exp3_rot60.yaml')
+    sections = yaml.safe_load(Path(nodes['visual_servo_controller']['parameters'][1]).read_text())
+    controller = sections['visual_servo_controller']['ros__parameters']
+    assert controller['method'] == 'ibvs'
+    assert controller['start_enabled'] is True
+    # the watchdog checks the commands against the rate and limits the controller plans with: the same
+    # values, whichever file (and section, /** first) they come from
+    for key in SHARED_WITH_WATCHDOG:
+        assert effective(nodes, 'command_watchdog', key) == effective(nodes, 'visual_servo_controller', key)
+    assert effective(nodes, 'command_watchdog', 'linear_velocity_limit') == 1.5
+
+
+def effective(nodes, name, key):
+    """A parameter's value as a node gets it from its parameter files (later files, own sections win)."""
+    value = None
+    for path in nodes[name]['parameters']:
+        sections = yaml.safe_load(Path(path).read_text())
+        for section in ('/**', name):
+            value = sections.get(section, {}).get('ros__parameters', {}).get(key, value)
+    return value
 
 
 def test_the_case_file_wins_over_the_demo_file_in_a_running_node(monkeypatch, ros_domain, recorder):

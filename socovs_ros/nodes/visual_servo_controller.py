@@ -601,6 +601,14 @@ class VisualServoControllerNode(Node):
             frame = self.tool_frame
         self.twist_pub.publish(twist_msg(twist, stamp, frame))
 
+    def stop_motion(self) -> None:
+        """One exactly zero command (runtime.run sends it on every exit); in joint space only once the
+        model, and so the joint count, is known."""
+        if self.space == 'camera':
+            self._publish_twist(np.zeros(6), self.get_clock().now().to_msg())
+        elif self.robot is not None:
+            self.joint_pub.publish(Float64MultiArray(data=[0.0] * self.robot.n))
+
     def _report(self, decision: Decision, changed: bool, now: float, stamp: Time) -> None:
         command = decision.command
         twist_stamp = published = math.nan

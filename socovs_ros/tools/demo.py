@@ -2,8 +2,8 @@
 
     socovs-demo --case a255_exp3_rot60 --method soco --out out     # make demo's default
 
-Starts mock_camera_robot, feature_tracker and visual_servo_controller as three processes on a
-private ROS_DOMAIN_ID (ros_processes.NodeProcesses, with loop_parameters.loop_parameters), teaches the
+Starts mock_camera_robot, feature_tracker, command_watchdog and visual_servo_controller as four
+processes on a private ROS_DOMAIN_ID (controller -> watchdog -> mock) (ros_processes.NodeProcesses, with loop_parameters.loop_parameters), teaches the
 goal by showing, enables the controller once it reports no missing input, records the true camera
 pose, the features, the twist and the controller status, with an arm also its joint states and joint
 commands (loop_recorder.LoopRecorder), and stops at 'converged' (exit 0) or when --timeout runs out or
@@ -32,7 +32,7 @@ def write_summary(out_dir: Path, stem: str, summary: dict) -> List[Path]:
     json_path, md_path = out_dir / f'{stem}.json', out_dir / f'{stem}.md'
     json_path.write_text(json.dumps(summary, indent=2) + '\n')
     rows = '\n'.join(f'| {k} | {_cell(v)} |' for k, v in summary.items())
-    md_path.write_text(f'# {stem}\n\nsocovs-demo through ROS 2 (three processes, private domain).\n\n'
+    md_path.write_text(f'# {stem}\n\nsocovs-demo through ROS 2 (four processes, private domain).\n\n'
                        f'| quantity | value |\n|---|---|\n{rows}\n')
     return [json_path, md_path]
 
@@ -159,7 +159,8 @@ def _parse_param(text: str) -> tuple:
 def _rate_note(params_file: Path, extra: dict) -> str:
     import yaml
     data = yaml.safe_load(params_file.read_text()) or {}
-    values = {**data.get(CONTROLLER, {}).get('ros__parameters', {}), **extra}
+    values = {**data.get('/**', {}).get('ros__parameters', {}),
+              **data.get(CONTROLLER, {}).get('ros__parameters', {}), **extra}
     return (f'rate_hz {values.get("rate_hz")}, '
             f'convergence_time_constant {values.get("convergence_time_constant")}')
 

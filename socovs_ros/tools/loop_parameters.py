@@ -8,7 +8,12 @@ from typing import Optional
 
 import numpy as np
 
-from socovs_ros.tools.ros_processes import CONTROLLER
+from socovs_ros.tools.ros_processes import CONTROLLER, WATCHDOG
+
+#: Controller parameters that command_watchdog reads too, with the same meaning for the commands it
+#: checks (the rate, the camera-twist limits, the arm's model); the params files set them under /**.
+SHARED_WITH_WATCHDOG = ('rate_hz', 'linear_velocity_limit', 'angular_velocity_limit', 'space',
+                        'robot_description_file', 'base_link', 'tip_link')
 
 
 def taught_goal(scenario) -> dict:
@@ -77,7 +82,7 @@ def arm_parameters(scenario) -> dict:
 
 def loop_parameters(scenario_path: Path, scenario, method: str, extra: Optional[dict] = None,
                     scenario_controller: bool = True) -> dict:
-    """-p overrides of every node for one run of the loop.
+    """-p overrides of every node for one run of the loop (the watchdog's: the controller's shared ones).
 
     With `scenario_controller` the scenario's bounds, limits, thresholds and law details override the
     parameters file (False: keep the file's, e.g. config/crs_a255.yaml).
@@ -89,4 +94,5 @@ def loop_parameters(scenario_path: Path, scenario, method: str, extra: Optional[
     hint = [float(v) for v in np.concatenate((xyz, rpy_deg))]
     return {'mock_camera_robot': {'scenario': str(scenario_path)},
             'feature_tracker': {'scenario': str(scenario_path), 'initial_pose_hint': hint},
+            WATCHDOG: {k: controller[k] for k in SHARED_WITH_WATCHDOG if k in controller},
             CONTROLLER: controller}

@@ -19,9 +19,10 @@ import time
 from pathlib import Path
 from typing import Dict, List, Optional
 
-#: The three nodes of the loop, by console script (= node name).
-NODES = ('mock_camera_robot', 'feature_tracker', 'visual_servo_controller')
+#: The four nodes of the loop, by console script (= node name): the watchdog starts before the controller.
+NODES = ('mock_camera_robot', 'feature_tracker', 'command_watchdog', 'visual_servo_controller')
 CONTROLLER = 'visual_servo_controller'
+WATCHDOG = 'command_watchdog'
 _domain_counter = itertools.count()
 #: Lock files that keep two socovs_ros processes of this machine off the same ROS_DOMAIN_ID.
 DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'socovs_ros_domains'

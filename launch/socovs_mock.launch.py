@@ -2,10 +2,10 @@
 
     ros2 launch socovs_ros socovs_mock.launch.py case:=case3_rot180 method:=soco start_enabled:=true
 
-Starts the same four nodes (controller -> command_watchdog -> mock) with the same parameters as `socovs-demo` (config/mock_demo.yaml plus the
-case's overrides from socovs_ros.tools.loop_parameters), without the recorder. With
-start_enabled:=false, enable with `ros2 service call /visual_servo_controller/enable std_srvs/srv/SetBool
-"{data: true}"`.
+Starts the same four nodes (controller -> command_watchdog -> mock) with the same parameters as
+`socovs-demo` (config/mock_demo.yaml plus the case's overrides from socovs_ros.tools.loop_parameters),
+without the recorder. With start_enabled:=false, enable with `ros2 service call
+/visual_servo_controller/enable std_srvs/srv/SetBool "{data: true}"`.
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction

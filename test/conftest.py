@@ -11,8 +11,8 @@ Fixtures:
   socovs-demo and the benchmarks use too), with this process's environment set for it; released after.
 - `recorder`: a LoopRecorder (in-process rclpy node recording the loop's topics, calling its services)
   on `ros_domain`.
-- `loop`: `loop(case, method, extra, ...)` starts the four nodes (controller -> command_watchdog -> mock) as processes with a recorder on a
-  private domain (`Loop`); every loop started is stopped after the test.
+- `loop`: `loop(case, method, extra, ...)` starts the four nodes (controller -> command_watchdog -> mock) as
+  processes with a recorder on a private domain (`Loop`); every loop started is stopped after the test.
 """
 import pytest
 import rclpy

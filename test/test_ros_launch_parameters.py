@@ -51,7 +51,8 @@ def launched_nodes(monkeypatch, **arguments):
 
 def test_launch_hands_every_node_the_demo_file_then_its_case_section(monkeypatch):
     nodes = launched_nodes(monkeypatch, case='exp3_rot60', method='ibvs')
-    assert set(nodes) == {'mock_camera_robot', 'feature_tracker', 'command_watchdog', 'visual_servo_controller'}
+    assert set(nodes) == {'mock_camera_robot', 'feature_tracker', 'command_watchdog',
+                          'visual_servo_controller'}
     for name, node in nodes.items():
         demo_file, case_file = node['parameters']
         assert Path(demo_file) == ROOT / 'config' / 'mock_demo.yaml'

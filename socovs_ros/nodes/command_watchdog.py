@@ -69,7 +69,8 @@ SPECS = (
          'zeroed', (1e-4, 10.0)),
     Spec('robot_description_file', '', "joint space: URDF of the arm; '': the robot_description topic",
          read_only=True),
-    Spec('base_link', 'base_link', 'joint space: the chain base_link -> tip_link of the URDF', read_only=True),
+    Spec('base_link', 'base_link', 'joint space: the chain base_link -> tip_link of the URDF',
+         read_only=True),
     Spec('tip_link', 'tool0', 'joint space: the chain base_link -> tip_link of the URDF', read_only=True),
 )
 
@@ -114,8 +115,8 @@ class CommandWatchdogNode(Node):
         period = 1.0 / values['rate_hz']
         timeout = values['command_timeout'] or 2.0 * period
         if timeout < period:
-            raise ConfigError(f'command_timeout: {timeout} s is shorter than a period of rate_hz ({period:g} s):'
-                              ' every command would be stale before the next')
+            raise ConfigError(f'command_timeout: {timeout} s is shorter than a period of rate_hz '
+                              f'({period:g} s): every command would be stale before the next')
         if self.space == 'camera':
             speed = (values['linear_velocity_limit'],) * 3 + (values['angular_velocity_limit'],) * 3
         else:

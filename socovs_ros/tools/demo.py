@@ -3,15 +3,15 @@
     socovs-demo --case a255_exp3_rot60 --method soco --out out     # make demo's default
 
 Starts mock_camera_robot, feature_tracker, command_watchdog and visual_servo_controller as four
-processes on a private ROS_DOMAIN_ID (controller -> watchdog -> mock) (ros_processes.NodeProcesses, with loop_parameters.loop_parameters), teaches the
-goal by showing, enables the controller once it reports no missing input, records the true camera
-pose, the features, the twist and the controller status, with an arm also its joint states and joint
-commands (loop_recorder.LoopRecorder), and stops at 'converged' (exit 0) or when --timeout runs out or
-the loop fails (exit 1, with the reason). Writes the paper-style figures (with an arm: the joint
-trajectories within their limits), <case>_<method>_ros.json / .md summaries (with an arm: the joint
-metrics of the EXECUTED joint states, as socovs-sim's) and the run as a rosbag2 in MCAP
-(<case>_<method>_ros_bag/, run_bag.RunBag; --no-bag: without) into --out. Progress goes to stderr
-every few seconds. The processes are stopped on every exit path, Ctrl-C included.
+processes on a private ROS_DOMAIN_ID (controller -> watchdog -> mock; ros_processes.NodeProcesses, with
+loop_parameters.loop_parameters), teaches the goal by showing, enables the controller once it reports no
+missing input, records the true camera pose, the features, the twist and the controller status, with an
+arm also its joint states and joint commands (loop_recorder.LoopRecorder), and stops at 'converged'
+(exit 0) or when --timeout runs out or the loop fails (exit 1, with the reason). Writes the paper-style
+figures (with an arm: the joint trajectories within their limits), <case>_<method>_ros.json / .md
+summaries (with an arm: the joint metrics of the EXECUTED joint states, as socovs-sim's) and the run as
+a rosbag2 in MCAP (<case>_<method>_ros_bag/, run_bag.RunBag; --no-bag: without) into --out. Progress
+goes to stderr every few seconds. The processes are stopped on every exit path, Ctrl-C included.
 """
 import json
 import signal

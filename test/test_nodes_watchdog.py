@@ -49,13 +49,15 @@ class Neighbours:
             self.command_pub = n.create_publisher(Float64MultiArray, 'visual_servo_controller/commands',
                                                   COMMAND_QOS)
             arm = n.create_subscription(Float64MultiArray, 'forward_velocity_controller/commands',
-                                        lambda m: self.arm.append((time.monotonic(), list(m.data))), RECORD_QOS)
+                                        lambda m: self.arm.append((time.monotonic(), list(m.data))),
+                                        RECORD_QOS)
         else:
             self.command_pub = n.create_publisher(TwistStamped, 'visual_servo_controller/twist', COMMAND_QOS)
             arm = n.create_subscription(TwistStamped, 'servo_node/delta_twist_cmds',
                                         lambda m: self.arm.append((time.monotonic(), twist_values(m))),
                                         RECORD_QOS)
-        self.heartbeat_pub = n.create_publisher(DiagnosticStatus, 'visual_servo_controller/status', RECORD_QOS)
+        self.heartbeat_pub = n.create_publisher(DiagnosticStatus, 'visual_servo_controller/status',
+                                                RECORD_QOS)
         n.create_subscription(DiagnosticStatus, 'command_watchdog/status', self.statuses.append, RECORD_QOS)
         n.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append, RECORD_QOS)
         assert self.spin_until(lambda: self.command_pub.get_subscription_count() and arm.get_publisher_count()
@@ -178,7 +180,8 @@ def test_good_joint_commands_are_forwarded_unchanged_and_bad_ones_zeroed_with_th
         assert side.spin_until(lambda: side.arm[-1][1] == [0.0] * n, 5.0), (bad, side.arm[-1])
         assert side.spin_until(lambda: side.said(words), 5.0), (words, side.reason())
     status = side.statuses[-1]
-    assert status.level == DiagnosticStatus.WARN and status.hardware_id == '/forward_velocity_controller/commands'
+    assert status.level == DiagnosticStatus.WARN
+    assert status.hardware_id == '/forward_velocity_controller/commands'
     assert side.spin_until(lambda: any(int(diagnostic_values(a.status[0]).get('rejected_command', 0)) >= 5
                                        for a in side.diagnostics), 5.0)     # (and any before the heartbeat)
     assert all(a.status[0].hardware_id == '/forward_velocity_controller/commands' for a in side.diagnostics)

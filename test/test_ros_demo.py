@@ -31,6 +31,7 @@ BAG_TYPES = {'/camera/image_raw': 'sensor_msgs/msg/Image',
              '/mock_camera_robot/camera_pose': 'geometry_msgs/msg/PoseStamped',
              '/servo_node/delta_twist_cmds': 'geometry_msgs/msg/TwistStamped',
              '/visual_servo_controller/status': 'diagnostic_msgs/msg/DiagnosticStatus',
+             '/command_watchdog/status': 'diagnostic_msgs/msg/DiagnosticStatus',
              '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
 
 

@@ -1,11 +1,12 @@
 """Recording the loop: an in-process rclpy node on the loop's domain, and the run it records.
 
-`LoopRecorder` subscribes to the true camera pose, the features, the twist, the controller's status
-and, with an arm, the joint states and the joint commands (for a rosbag2 of the run also to the images,
-CameraInfo, target pose, tracker status and /diagnostics), and calls the controller's services;
-`run_loop` enables the controller and waits for convergence or failure; `build_trajectory` turns the
-recording into a core.trajectory.Trajectory, `executed_joints` into the joint positions and velocities
-the arm reported, and `joint_summary` into the joint metrics of socovs-sim.
+`LoopRecorder` subscribes to the true camera pose, the features, the twist, the controller's and the
+command watchdog's status and, with an arm, the joint states and the joint commands (for a rosbag2 of
+the run also to the images, CameraInfo, target pose, tracker status and /diagnostics), and calls the
+controller's services; `run_loop` enables the controller and waits for convergence or failure;
+`build_trajectory` turns the recording into a core.trajectory.Trajectory, `executed_joints` into the
+joint positions and velocities the arm reported, and `joint_summary` into the joint metrics of
+socovs-sim.
 """
 import os
 import time
@@ -14,7 +15,7 @@ from typing import List, Optional
 
 import numpy as np
 
-from socovs_ros.tools.ros_processes import CONTROLLER, NodeProcesses
+from socovs_ros.tools.ros_processes import CONTROLLER, WATCHDOG, NodeProcesses
 from socovs_ros.tools.run_bag import RunBag, type_name
 
 #: After servoing began, a loop that stays 'lost' or 'fault' this long has failed.
@@ -49,7 +50,8 @@ class LoopRecorder:
     """
 
     def __init__(self, domain_id: int, twist_topic: str = 'servo_node/delta_twist_cmds',
-                 bag: Optional[Path] = None, joint_controller: str = 'forward_velocity_controller'):
+                 bag: Optional[Path] = None, joint_controller: str = 'forward_velocity_controller',
+                 watchdog: bool = True):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticStatus
         from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
@@ -75,6 +77,8 @@ class LoopRecorder:
         self.statuses: List[tuple] = []    # (receive time s, state, values dict)
         self.joint_states: List[tuple] = []    # (stamp s, names, positions, velocities) as received
         self.joint_commands: List[tuple] = []  # (receive time s, joint velocities) as commanded
+        self.watchdog_statuses: List[tuple] = []   # (receive time s, state, values) of command_watchdog
+        self.watchdog = watchdog           # the loop has a command_watchdog: ready() waits for it too
         self.bag = None if bag is None else RunBag(bag)
         self.closed = False
 
@@ -90,6 +94,9 @@ class LoopRecorder:
                         lambda m: self.twists.append((stamp(m), c.twist_from_msg(m))))
         self._subscribe(DiagnosticStatus, f'{CONTROLLER}/status', reliable,
                         lambda m: self.statuses.append((time.time(), m.message, c.diagnostic_values(m))))
+        self._subscribe(DiagnosticStatus, f'{WATCHDOG}/status', reliable,
+                        lambda m: self.watchdog_statuses.append((time.time(), m.message,
+                                                                 c.diagnostic_values(m))))
         self._subscribe(JointState, 'joint_states', qos_profile_sensor_data,
                         lambda m: self.joint_states.append((stamp(m), tuple(m.name), np.array(m.position),
                                                             np.array(m.velocity))))
@@ -156,9 +163,10 @@ class LoopRecorder:
         return self.statuses[-1][1] if self.statuses else None
 
     def ready(self) -> bool:
-        """Images, features and a controller that reports no missing input (camera_info, goal, ...)."""
+        """Images, features, a controller that reports no missing input (camera_info, goal, ...) and, in
+        a loop with one, the command watchdog up."""
         return bool(self.statuses) and self.statuses[-1][2].get('reason') == '' and bool(self.features) \
-            and bool(self.poses)
+            and bool(self.poses) and (bool(self.watchdog_statuses) or not self.watchdog)
 
     def close(self) -> None:
         """Stop the node and finish the bag; once (later calls do nothing)."""
@@ -306,7 +314,8 @@ def _start_problem(recorder: LoopRecorder, processes: NodeProcesses) -> str:
         name = next(iter(dead))
         return f'{name} exited with code {dead[name]}: {processes.log_tail(name)}'
     received = (('controller status', recorder.statuses), ('features', recorder.features),
-                ('camera poses', recorder.poses))
+                ('camera poses', recorder.poses),
+                ('command watchdog status', recorder.watchdog_statuses or not recorder.watchdog))
     missing = [what for what, got in received if not got]
     if not missing:
         return f'the controller is not ready: {recorder.statuses[-1][2].get("reason")}'

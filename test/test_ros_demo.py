@@ -76,6 +76,11 @@ def test_demo_converges_and_writes_figures_and_summaries(tmp_path):
     check_bag(out / 'case1_general_soco_ros_bag', summary)
 
 
+def twist_values(msg) -> tuple:
+    twist = msg.twist
+    return (twist.linear.x, twist.linear.y, twist.linear.z, twist.angular.x, twist.angular.y, twist.angular.z)
+
+
 def check_bag(path: Path, summary: dict):
     """The rosbag2 read back: topics, types, counts, and the run's end (arm at the goal, zero twist)."""
     typestore = get_typestore(Stores.ROS2_JAZZY)
@@ -85,10 +90,14 @@ def check_bag(path: Path, summary: dict):
         types = {c.topic: c.msgtype for c in reader.connections}
         assert types == BAG_TYPES
         counts, times, last = dict.fromkeys(types, 0), {topic: [] for topic in types}, {}
+        servo_start = None        # the first moving twist (the watchdog sends zeros from its start on)
         for connection, receive_ns, data in reader.messages():
             counts[connection.topic] += 1
             times[connection.topic].append(receive_ns * 1e-9)
             last[connection.topic] = data
+            if connection.topic == '/servo_node/delta_twist_cmds' and servo_start is None and \
+                    any(twist_values(typestore.deserialize_cdr(data, 'geometry_msgs/msg/TwistStamped'))):
+                servo_start = receive_ns * 1e-9
         assert counts == {c.topic: c.msgcount for c in reader.connections}   # file and metadata agree
         image = next(typestore.deserialize_cdr(data, 'sensor_msgs/msg/Image') for connection, _, data
                      in reader.messages([c for c in reader.connections if c.topic == '/camera/image_raw']))
@@ -96,7 +105,6 @@ def check_bag(path: Path, summary: dict):
     assert features == summary['features_received']          # the messages the summary was computed on
     # each topic is recorded from the moment discovery matched its publisher: compare rates, not counts
     rate = {topic: (len(t) - 1) / (t[-1] - t[0]) for topic, t in times.items() if len(t) > 1}
-    servo_start = times['/servo_node/delta_twist_cmds'][0]
 
     def servo_gap(stamps):
         return longest_gap([t for t in stamps if t >= servo_start])
@@ -112,10 +120,8 @@ def check_bag(path: Path, summary: dict):
     assert counts['/servo_node/delta_twist_cmds'] > 100
     assert (image.width, image.height, image.encoding) == (512, 512, 'mono8')
     assert len(image.data) == image.step * image.height
-    twist = typestore.deserialize_cdr(last['/servo_node/delta_twist_cmds'],
-                                      'geometry_msgs/msg/TwistStamped').twist
-    velocity = (twist.linear.x, twist.linear.y, twist.linear.z,
-                twist.angular.x, twist.angular.y, twist.angular.z)
+    velocity = twist_values(typestore.deserialize_cdr(last['/servo_node/delta_twist_cmds'],
+                                                      'geometry_msgs/msg/TwistStamped'))
     assert not any(velocity)                                     # stopped at the goal
     pose = typestore.deserialize_cdr(last['/mock_camera_robot/camera_pose'], 'geometry_msgs/msg/PoseStamped')
     goal = load_scenario(CASES / 'case1_general.yaml').desired_pose[:3, 3]

@@ -42,8 +42,8 @@ from socovs_ros.nodes.runtime import config_dir, resolve_case
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.tools.loop_parameters import loop_parameters
 from socovs_ros.tools.loop_recorder import LoopRecorder
-from socovs_ros.tools.ros_processes import (NodeProcesses, private_domain_id, release_domain_id,
-                                            ros_environment, stop_processes)
+from socovs_ros.tools.ros_processes import (NODES, WATCHDOG, NodeProcesses, private_domain_id,
+                                            release_domain_id, ros_environment, stop_processes)
 from socovs_ros.vision.renderer import RenderOptions, render_target
 from socovs_ros.vision.tracker import DotTracker
 
@@ -54,7 +54,10 @@ LONG_RUN_S = 20.0 if QUICK else 600.0
 SHORT_RUN_S = 20.0 if QUICK else 60.0
 WARM_UP_S = 3.0
 MEMORY_PERIOD_S = 5.0
-TARGETS = {'ros_added_p50_ms': 2.0, 'p50_ms': 5.0, 'p99_ms': 15.0}
+TARGETS = {'ros_added_p50_ms': 2.0, 'p50_ms': 5.0, 'p99_ms': 15.0, 'watchdog_added_p50_ms': 0.5}
+#: the arm's twist input (the mock's): the watchdog's output, or the controller's without the watchdog
+ARM_TWIST_TOPIC = 'servo_node/delta_twist_cmds'
+CONTROLLER_TWIST_TOPIC = 'visual_servo_controller/twist'      # config/mock_demo.yaml: into the watchdog
 
 
 def rss_mb(pid: int) -> float:
@@ -106,17 +109,23 @@ def raw_cost_ms(frames: int = 300, period_s: float = 0.0) -> np.ndarray:
     return np.array(costs)
 
 
-def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
-    """Run the loop at `fps` (camera and controller) for `seconds`; latency, drops and memory."""
+def ros_run(fps: float, seconds: float, tick_on_features: bool = True, watchdog: bool = True) -> dict:
+    """Run the loop at `fps` (camera and controller) for `seconds`; latency, drops and memory.
+
+    `watchdog` False: without command_watchdog, the controller's twist straight to the mock."""
     path = resolve_case(CASE)
     scenario = load_scenario(path)
     extra = {'rate_hz': float(fps), 'tick_on_features': tick_on_features, 'converged_feature_px': 1e-6,
-             'converged_position_m': 1e-9, 'converged_rotation_deg': 1e-9, 'feature_timeout': 0.5}
+             'converged_position_m': 1e-9, 'converged_rotation_deg': 1e-9, 'feature_timeout': 0.5,
+             **({} if watchdog else {'twist_topic': ARM_TWIST_TOPIC})}
     parameters = loop_parameters(path, scenario, 'soco', extra)
     parameters['mock_camera_robot'].update({'fps': float(fps), 'noise_sigma': NOISE_SIGMA})
-    processes = NodeProcesses(config_dir() / 'mock_demo.yaml', parameters)
-    recorder = LoopRecorder(processes.domain_id)
+    processes = NodeProcesses(config_dir() / 'mock_demo.yaml', parameters,
+                              nodes=NODES if watchdog else tuple(n for n in NODES if n != WATCHDOG))
+    recorder = LoopRecorder(processes.domain_id, watchdog=watchdog)
     tracked = {}      # image stamp text -> (tracker receive time s, tracking ms)
+    arrived = arrivals(recorder, ARM_TWIST_TOPIC)      # the arm's twists (the watchdog's output)
+    sent = arrivals(recorder, CONTROLLER_TWIST_TOPIC) if watchdog else {}    # the controller's
     from diagnostic_msgs.msg import DiagnosticStatus
 
     def on_tracker_status(msg):
@@ -148,9 +157,11 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
     finally:
         processes.stop()
         recorder.close()
-    answered = {k: (float(v['features_received']), float(v['command_published']))
-                for k, v in first_answers(recorder.statuses[statuses_before:]).items()}
+    answers = first_answers(recorder.statuses[statuses_before:])
+    answered = {k: (float(v['features_received']), float(v['command_published'])) for k, v in answers.items()}
     images = window_images(recorder.poses[poses_before:], start, end)
+    at_arm = [(float(k), arrived.get(_microseconds(float(answers[k]['twist_stamp']))))
+              for k in images if k in answers]
     both = [k for k in images if k in tracked and k in answered]
     stamp = np.array([float(k) for k in both])
     t_received, tracking_ms = np.array([tracked[k] for k in both]).reshape(-1, 2).T
@@ -162,7 +173,24 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True) -> dict:
             'not_tracked': sum(k not in tracked for k in images),
             'not_answered': sum(k not in answered for k in images),
             'latency_ms': (twist - stamp) * 1e3, 'stages_ms': stages, 'memory': memory,
-            'states': _states(recorder.statuses[statuses_before:])}
+            'states': _states(recorder.statuses[statuses_before:]),
+            'arm_latency_ms': np.array([(t - s) * 1e3 for s, t in at_arm if t is not None]),
+            'hop_ms': np.array([(t - sent[k]) * 1e3 for k, t in arrived.items() if k in sent])}
+
+
+def arrivals(recorder, topic: str) -> dict:
+    """twist stamp (µs) -> when the recorder received the TwistStamped on `topic` (s); filled as it spins."""
+    from geometry_msgs.msg import TwistStamped
+    received = {}
+    recorder.node.create_subscription(
+        TwistStamped, topic, lambda m: received.setdefault(
+            _microseconds(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), time.time()), RECORD_QOS)
+    return received
+
+
+def _microseconds(seconds: float) -> int:
+    """A stamp as an integer key: the controller's status and the twist's header give it within 1 ns."""
+    return round(seconds * 1e6)
 
 
 def chain_run(fps: float, seconds: float) -> dict:
@@ -226,15 +254,79 @@ def memory_growth(samples, warm_up_s: float = 10.0):
     return float(np.median(values[:third])), float(np.median(values[-third:]))
 
 
+def watchdog_callback_us(commands: int = 2000) -> np.ndarray:
+    """The watchdog's own work per joint command (µs): its subscription callback in-process (check and
+    publish of the serialized Float64MultiArray), without the executor, the wake-up and DDS."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from socovs_ros.nodes.command_watchdog import CommandWatchdogNode
+    domain = private_domain_id()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    urdf = load_scenario(resolve_case('a255_exp3_rot60')).robot.model_path
+    try:
+        node = CommandWatchdogNode(context=context, parameter_overrides=[
+            Parameter('space', value='joint'), Parameter('robot_description_file', value=urdf)])
+        data = serialize_message(Float64MultiArray(data=[0.01] * node.robot.n))
+        costs = []
+        for _ in range(commands):
+            node.gate.heartbeat(time.monotonic())
+            start = time.perf_counter()
+            node._on_joint_command(data)
+            costs.append((time.perf_counter() - start) * 1e6)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+        release_domain_id(domain)
+    return np.array(costs)
+
+
+def watchdog_comparison(seconds: float) -> tuple:
+    """The 30 Hz loop without and with command_watchdog, alternating (two runs each of seconds / 2):
+    image stamp to the arm's twist topic delivering the answering twist here; (report lines, checks)."""
+    pooled, hops = {False: [], True: []}, []
+    for watchdog in (False, True, False, True):
+        result = ros_run(30.0, seconds / 2, watchdog=watchdog)
+        pooled[watchdog].append(result['arm_latency_ms'])
+        hops.append(result['hop_ms'])
+    latency = {w: np.concatenate(parts) for w, parts in pooled.items()}
+    hop = np.concatenate(hops)
+    if not all(v.size for v in latency.values()):
+        return ['', f'Command watchdog: no answered image ({ {w: v.size for w, v in latency.items()} })'], \
+            [('command_watchdog: images answered', False)]
+    added = np.percentile(latency[True], 50) - np.percentile(latency[False], 50)
+    lines = ['', f'Command watchdog: image stamp to the arm\'s twist topic ({ARM_TWIST_TOPIC}) delivering '
+             f'the answering twist (to the recorder), 30 Hz, runs alternating without / with it '
+             f'({seconds / 2:g} s each, two of each):', '',
+             '| loop | images | p50 (ms) | p99 (ms) |', '|---|---|---|---|']
+    for watchdog, name in ((False, 'controller -> mock'), (True, 'controller -> command_watchdog -> mock')):
+        v = latency[watchdog]
+        lines.append(f'| {name} | {v.size} | {np.percentile(v, 50):.2f} | {np.percentile(v, 99):.2f} |')
+    target = TARGETS['watchdog_added_p50_ms']
+    own = watchdog_callback_us()
+    lines += ['', f'The watchdog adds {added:.2f} ms at p50 (target <= {target:g} ms). Paired, per command '
+              f'of the runs with it: the arm\'s twist arrives {np.percentile(hop, 50):.2f} ms (p50; p90 '
+              f'{np.percentile(hop, 90):.2f} ms) after the controller\'s own ({hop.size} commands). The '
+              f'watchdog\'s own work per joint command (its callback in-process): p50 '
+              f'{np.percentile(own, 50):.1f} µs, p90 {np.percentile(own, 90):.1f} µs; the rest of the hop is '
+              'the wake-up of a fourth process, the rclpy executor and DDS.']
+    return lines, [(f'command_watchdog adds <= {target:g} ms at p50', added <= target)]
+
+
 def run():
     raw = raw_cost_ms()
     raw_p50 = float(np.percentile(raw, 50))
     raw_paced = raw_cost_ms(period_s=1.0 / 30.0)
     runs = [ros_run(30.0, LONG_RUN_S), ros_run(100.0, SHORT_RUN_S), ros_run(30.0, SHORT_RUN_S / 2, False)]
     chains = {fps: chain_run(fps, SHORT_RUN_S) for fps in (30.0, 100.0)}
+    watchdog_lines, checks = watchdog_comparison(SHORT_RUN_S)
     lines = [f'## ROS 2 loop: end-to-end latency, drops, memory ({"quick" if QUICK else "full"} mode)', '',
              f'Case {CASE} (640x480, 4 dots, image noise σ {NOISE_SIGMA:g}), SOCO servoing on every tick, '
-             f'three node processes. Long run {LONG_RUN_S:g} s at 30 Hz, short runs {SHORT_RUN_S:g} s'
+             f'four node processes (controller -> command_watchdog -> mock). Long run {LONG_RUN_S:g} s at '
+             f'30 Hz, short runs {SHORT_RUN_S:g} s'
              f'{" (SOCOVS_BENCH_QUICK=1)" if QUICK else ""}.', '',
              f'Raw DotTracker.process + SOCO compute without ROS, same frames: p50 {raw_p50:.2f} ms, '
              f'p99 {np.percentile(raw, 99):.2f} ms back to back ({len(raw)} frames); paced at 30 Hz: p50 '
@@ -246,7 +338,6 @@ def run():
                  'unanswered' for fps, c in chains.items()) + '.', '',
              '| asked rate | tick | images (achieved Hz) | latency p50 (ms) | p99 (ms) | max (ms) '
              '| ROS adds at p50 (ms) | not tracked | not answered |', '|---|---|---|---|---|---|---|---|---|']
-    checks = []
     for r in runs:
         lat = r['latency_ms']
         duration = LONG_RUN_S if r is runs[0] else (SHORT_RUN_S if r is runs[1] else SHORT_RUN_S / 2)
@@ -285,7 +376,8 @@ def run():
         first, last = memory_growth(samples)
         checks.append((f'memory of {name} flat', last - first <= max(5.0, 0.05 * first)))
         lines.append(f'| {name} | {first:.1f} | {last:.1f} | {last - first:+.1f} |')
-    lines += ['', 'Targets:', ''] + [f'- {"met" if good else "NOT met"}: {what}' for what, good in checks]
+    lines += watchdog_lines + ['', 'Targets:', '']
+    lines += [f'- {"met" if good else "NOT met"}: {what}' for what, good in checks]
     lines += ['', 'The timer row (controller at rate_hz, camera at the same rate) adds the wait for the next '
               'tick: up to one period.', '']
     return '\n'.join(lines), all(good for _, good in checks)

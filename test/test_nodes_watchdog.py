@@ -20,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 
 from socovs_ros.core.robot import RobotModel
@@ -240,10 +241,10 @@ class FailingWatchdog(CommandWatchdogNode):
 
     TRIGGER = 0.123
 
-    def _on_joint_command(self, msg):
-        if msg.data[0] == self.TRIGGER:
+    def _on_joint_command(self, data: bytes):
+        if deserialize_message(data, Float64MultiArray).data[0] == self.TRIGGER:
             raise RuntimeError('a bug in a callback')
-        super()._on_joint_command(msg)
+        super()._on_joint_command(data)
 
 
 def test_an_exception_in_a_callback_zeros_the_arm_and_exits_1_with_one_line(served, capfd):

@@ -29,6 +29,7 @@ from geometry_msgs.msg import TwistStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 
 from socovs_ros.core.command_gate import CommandGate, GateLimits
@@ -94,7 +95,7 @@ class CommandWatchdogNode(Node):
             self.output = self.create_publisher(Float64MultiArray, f'{fixed["joint_controller"]}/commands',
                                                 COMMAND_QOS)
             self.create_subscription(Float64MultiArray, fixed['joint_input'], self._on_joint_command,
-                                     COMMAND_QOS)
+                                     COMMAND_QOS, raw=True)
             if fixed['robot_description_file']:
                 self.robot = RobotModel.from_urdf(fixed['robot_description_file'], *self.chain)
             else:
@@ -102,8 +103,11 @@ class CommandWatchdogNode(Node):
                                          DESCRIPTION_QOS)
         else:
             self.output = self.create_publisher(TwistStamped, fixed['twist_topic'], COMMAND_QOS)
-            self.create_subscription(TwistStamped, fixed['twist_input'], self._on_twist, COMMAND_QOS)
-        self.create_subscription(DiagnosticStatus, fixed['controller_status'], self._on_heartbeat, RECORD_QOS)
+            self.create_subscription(TwistStamped, fixed['twist_input'], self._on_twist, COMMAND_QOS,
+                                     raw=True)
+        # its arrival is the heartbeat: not deserialized (the controller's status is large)
+        self.create_subscription(DiagnosticStatus, fixed['controller_status'], self._on_heartbeat, RECORD_QOS,
+                                 raw=True)
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', RECORD_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RECORD_QOS)
         self.params = LiveParameters(self, [s for s in SPECS if not s.read_only], self._limits, self._apply)
@@ -137,29 +141,30 @@ class CommandWatchdogNode(Node):
         """The watchdog's own clock for arrival ages: steady (a jump of ROS time cannot fool it)."""
         return time.monotonic()
 
-    def _on_heartbeat(self, msg: DiagnosticStatus) -> None:
+    def _on_heartbeat(self, data: bytes) -> None:
         self.gate.heartbeat(self._now())
 
-    def _on_joint_command(self, msg: Float64MultiArray) -> None:
+    def _on_joint_command(self, data: bytes) -> None:
         if self.robot is None:
             self.guard.reject('command', 'no robot_description yet: the joint count is unknown')
             return
-        self._gate(msg, msg.data, None)
+        self._gate(data, deserialize_message(data, Float64MultiArray).data, None)
 
-    def _on_twist(self, msg: TwistStamped) -> None:
+    def _on_twist(self, data: bytes) -> None:
+        msg = deserialize_message(data, TwistStamped)
         lin, ang = msg.twist.linear, msg.twist.angular
         self.last_frame = msg.header.frame_id
-        self._gate(msg, (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z), stamp_to_seconds(msg.header.stamp))
+        self._gate(data, (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z), stamp_to_seconds(msg.header.stamp))
 
-    def _gate(self, msg, values, stamp: Optional[float]) -> None:
-        """Forward the message itself (no copy: the loop's latency), or zero the arm."""
+    def _gate(self, data: bytes, values, stamp: Optional[float]) -> None:
+        """Forward the message as it came (its serialized bytes: the loop's latency), or zero the arm."""
         stamp_now = None if stamp is None else self.get_clock().now().nanoseconds * 1e-9
         problem = self.gate.check(values, self._now(), stamp, stamp_now)
         if problem:
             self.stop_motion()
             self.guard.reject('command', problem)
         else:
-            self.output.publish(msg)
+            self.output.publish(data)
             self.forwarded += 1
         self.reason = problem and f'rejected: {problem}'
 

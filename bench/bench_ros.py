@@ -1,6 +1,6 @@
 """End-to-end latency, frame drops and memory of the ROS 2 loop (`python -m bench.run_all bench.bench_ros`).
 
-The loop of socovs-demo (three processes on a private domain, experiment 3 of the paper: the Firefly
+The loop of socovs-demo (four processes on a private domain, experiment 3 of the paper: the Firefly
 MV's 640x480 images of the 4-dot target) servos with SOCO and never stops: the convergence thresholds are
 set unreachably small and the mock renders image noise (σ 2 grey levels), so every tick solves.
 
@@ -21,9 +21,15 @@ set unreachably small and the mock renders image noise (σ 2 grey levels), so ev
 - Memory: VmRSS of every node process (from /proc) every 5 s; "flat" = the median of the last third of
   the samples within 5 MB (or 5 %) of the median of the first third after a 10 s warm-up.
 
+- The command watchdog, in the same run: the 30 Hz loop without (the controller's twist straight to the
+  mock) and with command_watchdog, alternating, two runs each; the latency from the image stamp to the
+  arm's twist topic delivering the answering twist to the recorder. Also paired, per command of the
+  runs with it: the arm's twist against the controller's own, both as the recorder receives them; and
+  the watchdog's callback alone, in-process.
+
 Full mode runs the 30 Hz loop for 10 minutes; SOCOVS_BENCH_QUICK=1 runs 20 s per configuration.
 Targets: ROS adds <= 2 ms at p50; p50 <= 5 ms and p99 <= 15 ms end to end; no frame dropped at 30 Hz;
-memory flat.
+memory flat; the watchdog adds <= 0.5 ms at p50.
 """
 import os
 import subprocess

@@ -1,5 +1,11 @@
 """The main() of every node: init, spin until Ctrl-C, SIGTERM, an exception or shutdown, stop the arm,
-clean up; bad configuration exits 2."""
+clean up; bad configuration exits 2.
+
+A node that commands the arm has `stop_motion()` (publish one zero command); `run` calls it on every
+exit path, before the context shuts down: after SIGINT / SIGTERM (our handlers, not rclpy's, which
+would shut the context down first), after an exception in a callback, and from
+`StoppingContext.shutdown()` when anything in the process shuts the node's context down.
+"""
 import signal
 import sys
 import time
@@ -132,7 +138,7 @@ def run(node_class, args=None) -> int:
 def serve(node_class, context: StoppingContext, stop_requested=lambda: False) -> int:
     """Build the node in `context` and spin it until `stop_requested()`, an exception or the end of the
     context; the node's zero command before it is destroyed (runs in any thread: the tests')."""
-    node = None
+    node = executor = None
     try:
         node = node_class(context=context)
         context.before_shutdown(lambda: stop_motion(node))
@@ -153,6 +159,8 @@ def serve(node_class, context: StoppingContext, stop_requested=lambda: False) ->
             return 1
     finally:
         context.run_before_shutdown()
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
     return 0

@@ -294,3 +294,24 @@ def test_sigint_and_sigterm_zero_the_arm_and_exit_0_without_a_traceback(ros_doma
         if process.poll() is None:
             process.kill()
         rclpy.try_shutdown(context=context)
+
+
+def test_the_first_robot_description_fixes_the_joint_count_and_a_different_one_is_refused(served):
+    from std_msgs.msg import String
+
+    from socovs_ros.nodes.conversions import DESCRIPTION_QOS
+    run = served({'space': 'joint', 'rate_hz': 30.0})       # the URDF from the topic
+    side = run.neighbours
+    side.servo(MOVING, 0.3)
+    assert not side.arm and side.statuses[-1].message == 'waiting'   # the joint count is unknown: silence
+    description = side.node.create_publisher(String, 'robot_description', DESCRIPTION_QOS)
+    description.publish(String(data=URDF.read_text()))
+    side.servo(MOVING, 0.3)
+    assert side.arm[-1][1] == MOVING
+    description.publish(String(data=(ROOT / 'config' / 'robots' / 'ur5e.urdf').read_text()))  # 6 joints
+    assert side.spin_until(lambda: any(diagnostic_values(a.status[0]).get('rejected_robot_description') == '1'
+                                       for a in side.diagnostics), 5.0)
+    side.servo(MOVING, 0.3)                  # still the A255's five joints
+    assert side.arm[-1][1] == MOVING
+    side.send([0.1] * 6)
+    assert side.spin_until(lambda: side.arm[-1][1] == [0.0] * len(SPEED), 5.0)

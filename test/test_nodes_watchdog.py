@@ -104,8 +104,8 @@ class Neighbours:
         return diagnostic_values(self.statuses[-1])['reason'] if self.statuses else ''
 
     def said(self, words: str) -> bool:
-        """A status of the watchdog gave `words` as its reason."""
-        return any(words in diagnostic_values(s)['reason'] for s in self.statuses)
+        """A status of the watchdog gave `words` as the reason of its last rejection."""
+        return any(words in diagnostic_values(s)['last_rejection'] for s in self.statuses)
 
 
 def twist_values(msg: TwistStamped) -> list:

@@ -16,7 +16,8 @@ transient-local, as robot_state_publisher publishes it: the first valid one is k
 TwistStamped from `twist_input` to `twist_topic` (MoveIt Servo or a twist driver), the per-axis limits
 `linear_velocity_limit` and `angular_velocity_limit`, the twist's stamp no older than command_timeout.
 
-`~/status` (DiagnosticStatus, every timer tick): forwarding, zeroing or waiting, the reason, counts;
+`~/status` (DiagnosticStatus, every timer tick): forwarding, zeroing or waiting, the reason, the last
+rejection's reason, counts;
 `/diagnostics` (DiagnosticArray, hardware_id = the output topic) at 1 Hz and on every change.
 """
 import math
@@ -89,6 +90,7 @@ class CommandWatchdogNode(Node):
         self.gate: Optional[CommandGate] = None
         self.timer = None
         self.reason, self.forwarded, self.zeros = 'no command yet', 0, 0
+        self.last_rejection = ''           # why the last rejected command was (kept until another one)
         self.last_frame, self.last_report = '', (None, None)
         self.last_diagnostics = -math.inf
         if self.space == 'joint':
@@ -163,6 +165,7 @@ class CommandWatchdogNode(Node):
         if problem:
             self.stop_motion()
             self.guard.reject('command', problem)
+            self.last_rejection = problem
         else:
             self.output.publish(data)
             self.forwarded += 1
@@ -209,7 +212,8 @@ class CommandWatchdogNode(Node):
         heartbeat_lost = 'heartbeat' in reason
         level = DiagnosticStatus.WARN if heartbeat_lost or reason.startswith('rejected') or \
             state == 'waiting' else DiagnosticStatus.OK
-        values = {'reason': reason, 'forwarded': self.forwarded, 'zeros': self.zeros, 'space': self.space,
+        values = {'reason': reason, 'last_rejection': self.last_rejection, 'forwarded': self.forwarded,
+                  'zeros': self.zeros, 'space': self.space,
                   'command_timeout': self.gate.limits.command_timeout, **self.guard.summary()}
         name = self.get_fully_qualified_name()
         hardware_id = self.output.topic_name

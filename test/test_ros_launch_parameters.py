@@ -23,6 +23,7 @@ def fake_launch_modules(monkeypatch):
     modules['launch'].LaunchDescription = lambda actions: actions
     modules['launch.actions'].DeclareLaunchArgument = record('argument')
     modules['launch.actions'].OpaqueFunction = record('opaque')
+    modules['launch.actions'].SetEnvironmentVariable = record('environment')
     modules['launch_ros.actions'].Node = record('node')
 
     class LaunchConfiguration:

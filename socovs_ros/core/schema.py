@@ -157,8 +157,40 @@ MOCK = (
          'arm: the JointGroupVelocityController name; joint velocities on <name>/commands', read_only=True),
 )
 
+#: command_watchdog (nodes.command_watchdog; core.command_gate is its rule).
+WATCHDOG = (
+    Spec('space', 'camera', 'joint: Float64MultiArray joint velocities; camera: TwistStamped camera twists',
+         choices=SPACES, read_only=True),
+    Spec('rate_hz', 30.0, "the controller's command rate: zeros go out at this rate while commands are "
+         'stale', (0.1, 1000.0)),
+    Spec('command_timeout', 0.0, 'no command forwarded within this (s) stops the arm (zeros at rate_hz); '
+         '0: two periods of rate_hz', (0.0, 10.0)),
+    Spec('heartbeat_timeout', 0.5, "the controller's ~/status older than this (s) stops the arm",
+         (0.001, 10.0)),
+    Spec('controller_status', 'visual_servo_controller/status', "the controller's heartbeat "
+         '(DiagnosticStatus)', read_only=True),
+    Spec('joint_input', 'visual_servo_controller/commands', "joint space: the controller's joint "
+         'velocities (std_msgs/Float64MultiArray)', read_only=True),
+    Spec('joint_controller', 'forward_velocity_controller', "joint space: the arm's "
+         'JointGroupVelocityController; forwarded on <name>/commands', read_only=True),
+    Spec('twist_input', 'visual_servo_controller/twist', "camera space: the controller's TwistStamped",
+         read_only=True),
+    Spec('twist_topic', 'servo_node/delta_twist_cmds', 'camera space: where the twist is forwarded',
+         read_only=True),
+    Spec('linear_velocity_limit', 0.05, 'camera space: a twist with a |v| component above this (m/s) is '
+         'zeroed', (1e-4, 5.0)),
+    Spec('angular_velocity_limit', 0.5, 'camera space: a twist with a |ω| component above this (rad/s) is '
+         'zeroed', (1e-4, 10.0)),
+    Spec('robot_description_file', '', "joint space: URDF of the arm; '': the robot_description topic",
+         read_only=True),
+    Spec('base_link', 'base_link', 'joint space: the chain base_link -> tip_link of the URDF',
+         read_only=True),
+    Spec('tip_link', 'tool0', 'joint space: the chain base_link -> tip_link of the URDF', read_only=True),
+)
+
 #: Every node's table, by node name (the parameter reference and the unknown-key check read these).
-TABLES = {'visual_servo_controller': CONTROLLER, 'feature_tracker': TRACKER, 'mock_camera_robot': MOCK}
+TABLES = {'visual_servo_controller': CONTROLLER, 'feature_tracker': TRACKER, 'mock_camera_robot': MOCK,
+          'command_watchdog': WATCHDOG}
 
 #: Parameters that rclpy itself declares or reads (and their prefixes).
 ROS_BUILTIN = ('use_sim_time', 'start_type_description_service', 'qos_overrides.')

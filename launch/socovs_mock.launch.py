@@ -2,11 +2,12 @@
 
     ros2 launch socovs_ros socovs_mock.launch.py case:=case3_rot180 method:=soco start_enabled:=true
 
-Starts the same three nodes with the same parameters as `socovs-demo` (config/mock_demo.yaml plus the
-case's overrides from socovs_ros.tools.loop_parameters), without the recorder. With
-start_enabled:=false, enable with `ros2 service call /visual_servo_controller/enable std_srvs/srv/SetBool
-"{data: true}"`. With keystore:=<dir> (socovs-keystore create <dir>), security is enforced and each node
-runs as enclave /socovs/<node> of it (docs/security.md); the ros2 CLI then needs the operator's enclave.
+Starts the same four nodes (controller -> command_watchdog -> mock) with the same parameters as
+`socovs-demo` (config/mock_demo.yaml plus the case's overrides from socovs_ros.tools.loop_parameters),
+without the recorder. With start_enabled:=false, enable with `ros2 service call
+/visual_servo_controller/enable std_srvs/srv/SetBool "{data: true}"`. With keystore:=<dir>
+(socovs-keystore create <dir>), security is enforced and each node runs as enclave /socovs/<node> of it
+(docs/security.md); the ros2 CLI then needs the operator's enclave.
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
@@ -38,6 +39,8 @@ def nodes(context):
              parameters=params, ros_arguments=enclave('mock_camera_robot')),
         Node(package='socovs_ros', executable='feature_tracker', name='feature_tracker', output='screen',
              parameters=params, ros_arguments=enclave('feature_tracker')),
+        Node(package='socovs_ros', executable='command_watchdog', name='command_watchdog', output='screen',
+             parameters=params, ros_arguments=enclave('command_watchdog')),
         Node(package='socovs_ros', executable='visual_servo_controller', name='visual_servo_controller',
              output='screen', parameters=params, ros_arguments=enclave('visual_servo_controller')),
     ]

@@ -32,9 +32,10 @@ ALL_DOMAINS = (0, 230)
 JOINT_COMMANDS = 'forward_velocity_controller/commands'
 TWIST_COMMANDS = 'servo_node/delta_twist_cmds'
 ARM_COMMANDS = (JOINT_COMMANDS, TWIST_COMMANDS)
-#: What the controller publishes its commands on (the arm's command topics, until a command_watchdog
-#: in the chain takes them from topics of its own: then these are its inputs).
-CONTROLLER_COMMANDS = ARM_COMMANDS
+#: What the controller publishes its commands on: the command_watchdog's inputs (config/*.yaml:
+#: joint_controller visual_servo_controller, twist_topic visual_servo_controller/twist); only the
+#: watchdog (and the calibration routine) writes the arm's command topics.
+CONTROLLER_COMMANDS = ('visual_servo_controller/commands', 'visual_servo_controller/twist')
 PARAMETER_SERVICES = ('~/describe_parameters', '~/get_parameter_types', '~/get_parameters',
                       '~/list_parameters', '~/set_parameters', '~/set_parameters_atomically')
 #: rmw_fastrtps's ROS-graph topic (a DDS name, not mangled), which sros2 allows to every enclave.

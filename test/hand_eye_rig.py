@@ -1,0 +1,74 @@
+"""A simulated eye-in-hand rig for the hand-eye tests: the A255 of a255_exp3_rot60 carrying the camera
+at a known, off-nominal hand-eye, the case's target fixed in the base; stations from the planner."""
+from dataclasses import dataclass
+
+import numpy as np
+
+from socovs_ros.core.hand_eye_stations import StationPlan, plan_stations
+from socovs_ros.core.pose import invert_transform, theta_u, transform_from_xyz_rpy_deg, transform_points
+from socovs_ros.core.robot import RobotModel
+from socovs_ros.core.scenario import load_scenario
+from socovs_ros.vision.hand_eye import Station
+from socovs_ros.vision.pose_estimation import estimate_pose
+from socovs_ros.vision.renderer import RenderOptions, render_target
+from socovs_ros.vision.target import target_from_mapping
+from socovs_ros.vision.tracker import DotTracker
+
+CASE = 'config/cases/a255_exp3_rot60.yaml'
+URDF = 'config/robots/crs_a255.urdf'
+#: the true mount: 3 mm, 4 mm, 2 mm and about 1 degree off the nominal one (50 mm along tool0's z)
+TRUE_HAND_EYE = transform_from_xyz_rpy_deg([0.003, -0.004, 0.052], [1.0, -0.8, 1.2])
+
+
+@dataclass
+class Rig:
+    scenario: object
+    chain: RobotModel                # base_link -> tool0, no hand-eye
+    target: object
+    X_true: np.ndarray
+
+    @property
+    def camera(self):
+        return self.scenario.camera
+
+    @property
+    def T_base_target(self):
+        return self.scenario.robot.T_base_target
+
+    def plan(self, **plan) -> list:
+        """Stations planned with the NOMINAL hand-eye, from the case's initial joints."""
+        nominal = self.chain.with_tool(self.scenario.robot.hand_eye)
+        return plan_stations(nominal, self.camera, self.target.points, self.T_base_target,
+                             self.scenario.robot.initial_joints, StationPlan(**plan))
+
+    def true_view(self, q) -> np.ndarray:
+        """T_camera_target at q with the true hand-eye."""
+        return invert_transform(self.chain.forward(q) @ self.X_true) @ self.T_base_target
+
+    def noisy_station(self, q, rng, noise_px: float) -> Station:
+        """The exact projection plus Gaussian pixel noise, the pose by the tracker's estimator."""
+        uv = self.camera.project(transform_points(self.true_view(q), self.target.points), distort=False)
+        uv = uv + rng.normal(0.0, noise_px, uv.shape)
+        pose = estimate_pose(uv, self.target.points, self.camera)
+        return Station(self.chain.forward(q), pose.T_camera_target, uv)
+
+    def rendered_station(self, q, seed: int) -> Station:
+        """The rendered image (noise, blur) through the tracker; None when the tracker loses a dot."""
+        image = render_target(self.camera, self.target, self.true_view(q),
+                              RenderOptions(noise_sigma=2.0, blur_sigma=0.7, seed=seed)).image
+        result = DotTracker(self.target, self.camera).process(image)
+        if result.pose is None or result.status != 'ok':
+            return None
+        return Station(self.chain.forward(q), result.pose.T_camera_target, result.points_px)
+
+
+def rig() -> Rig:
+    scenario = load_scenario(CASE)
+    return Rig(scenario, RobotModel.from_urdf(URDF, 'base_link', 'tool0'),
+               target_from_mapping(scenario.target_points, scenario.target), TRUE_HAND_EYE)
+
+
+def hand_eye_error(X: np.ndarray, X_true: np.ndarray):
+    """(mm, deg) between two hand-eye transforms."""
+    D = invert_transform(X_true) @ X
+    return 1e3 * float(np.linalg.norm(D[:3, 3])), float(np.degrees(np.linalg.norm(theta_u(D[:3, :3]))))

@@ -72,3 +72,62 @@ def hand_eye_error(X: np.ndarray, X_true: np.ndarray):
     """(mm, deg) between two hand-eye transforms."""
     D = invert_transform(X_true) @ X
     return 1e3 * float(np.linalg.norm(D[:3, 3])), float(np.degrees(np.linalg.norm(theta_u(D[:3, :3]))))
+
+
+def write_station_bag(path, r: Rig, stations, images_per_station: int = 4, rate_hz: float = 10.0,
+                      joint_rate_hz: float = 50.0, move_s: float = 0.6) -> None:
+    """A rosbag2 (MCAP) as socovs-calibrate online records it: at each station the arm rests for
+    images_per_station images (rendered through the true mount), moving linearly in joint space between
+    stations (images while moving too); joint_states at joint_rate_hz, CameraInfo with every image."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    Time, Header = types['builtin_interfaces/msg/Time'], types['std_msgs/msg/Header']
+
+    def header(t, frame=''):
+        return Header(stamp=Time(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)) % 1_000_000_000),
+                      frame_id=frame)
+    schedule, t = [], 100.0           # (start, end, q_from, q_to): rest when q_from is q_to
+    for i, q in enumerate(stations):
+        if i:
+            schedule.append((t, t + move_s, stations[i - 1], q))
+            t += move_s
+        schedule.append((t, t + images_per_station / rate_hz + 0.8, q, q))
+        t = schedule[-1][1]
+
+    def joints_at(time_s):
+        for start, end, a, b in schedule:
+            if start <= time_s <= end:
+                return a + (b - a) * (time_s - start) / (end - start)
+        return schedule[-1][3]
+    cam = r.camera
+    K = cam.matrix.reshape(-1)
+    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+        c_js = writer.add_connection('/joint_states', 'sensor_msgs/msg/JointState', typestore=store)
+        c_im = writer.add_connection('/camera/image_raw', 'sensor_msgs/msg/Image', typestore=store)
+        c_ci = writer.add_connection('/camera/camera_info', 'sensor_msgs/msg/CameraInfo', typestore=store)
+        for k in range(int((t - 100.0) * joint_rate_hz)):
+            ts = 100.0 + k / joint_rate_hz
+            msg = types['sensor_msgs/msg/JointState'](header=header(ts), name=list(r.chain.joint_names),
+                                                      position=joints_at(ts), velocity=np.zeros(0),
+                                                      effort=np.zeros(0))
+            writer.write(c_js, int(ts * 1e9), store.serialize_cdr(msg, msg.__msgtype__))
+        for k in range(int((t - 100.0) * rate_hz)):
+            ts = 100.0 + (k + 0.5) / rate_hz
+            view = invert_transform(r.chain.forward(joints_at(ts)) @ r.X_true) @ r.T_base_target
+            options = RenderOptions(noise_sigma=2.0, blur_sigma=0.7, seed=k)
+            image = render_target(cam, r.target, view, options).image
+            msg = types['sensor_msgs/msg/Image'](header=header(ts, 'camera'), height=cam.height,
+                                                 width=cam.width,
+                                                 encoding='mono8', is_bigendian=0, step=cam.width,
+                                                 data=image.reshape(-1))
+            writer.write(c_im, int(ts * 1e9), store.serialize_cdr(msg, msg.__msgtype__))
+            info = types['sensor_msgs/msg/CameraInfo'](
+                header=header(ts, 'camera'), height=cam.height, width=cam.width, distortion_model='plumb_bob',
+                d=np.zeros(5), k=K, r=np.eye(3).reshape(-1),
+                p=np.hstack((cam.matrix, np.zeros((3, 1)))).reshape(-1),
+                binning_x=0, binning_y=0,
+                roi=types['sensor_msgs/msg/RegionOfInterest'](x_offset=0, y_offset=0, height=0, width=0,
+                                                              do_rectify=False))
+            writer.write(c_ci, int(ts * 1e9), store.serialize_cdr(info, info.__msgtype__))

@@ -1,6 +1,7 @@
 """Stations for a hand-eye calibration: arm poses inside the joint limits with the whole target in view.
 
-Candidates are random joint offsets around the pose the arm starts from (where the target is in view),
+Candidates are random joint offsets around the pose the arm starts from (where the target is in view)
+and around the candidate that sees the target nearest the image centre,
 inside q_lo + margin ≤ q ≤ q_hi − margin; a candidate is kept when every target point lies in front of
 the camera and inside the image by `image_margin_px`, at a distance within `distance_range` of the
 start's and with the optical axis within `max_tilt_deg` of the target's normal (predicted with the
@@ -23,7 +24,7 @@ class StationPlan:
     """How stations are drawn around the start pose."""
 
     count: int = 15
-    spread_rad: float = 0.35             # joint offsets uniform in ±spread (clipped to the limits)
+    spread_rad: float = 0.6              # joint offsets uniform in ±spread at most (`joint_spread`)
     joint_margin_rad: float = 0.05
     image_margin_px: float = 40.0
     distance_range: tuple = (0.8, 1.3)   # relative to the start's camera-target distance
@@ -62,28 +63,56 @@ def _acceptable(plan: StationPlan, camera, points, T_ct: np.ndarray, distance0: 
         in_view(camera, T_ct, points, plan.image_margin_px)
 
 
+def joint_spread(camera_arm, camera, points, T_base_target, q, plan: StationPlan) -> np.ndarray:
+    """Per joint: the offset amplitude, spread_rad or less so that the target's centroid moves at most
+    a quarter of the image width (to first order: finite differences of its projection)."""
+    def centroid(joints):
+        T_ct = invert_transform(camera_arm.forward(joints)) @ T_base_target
+        return camera.project(transform_points(T_ct, points.mean(axis=0, keepdims=True)), distort=False)[0]
+    h = 1e-4
+    rate = np.array([np.linalg.norm(centroid(q + h * e) - centroid(q)) / h for e in np.eye(q.size)])
+    return np.minimum(plan.spread_rad, 0.25 * camera.width / np.maximum(rate, 1e-9))
+
+
+def _candidates(camera_arm, camera, points, T_base_target, centre, bounds, plan, rng, distance0,
+                with_centre: bool):
+    """(joints, camera rotations, off-centre px of the target's centroid) of the acceptable candidates
+    among plan.candidates / 2 drawn around `centre` (the first: centre itself, if with_centre)."""
+    kept, rotations, off = [], [], []
+    middle = np.array([camera.width, camera.height]) / 2.0
+    spread = joint_spread(camera_arm, camera, points, T_base_target, centre, plan)
+    for k in range(plan.candidates // 2):
+        offset = 0.0 if k == 0 and with_centre else rng.uniform(-1.0, 1.0, centre.size) * spread
+        q = np.clip(centre + offset, *bounds)
+        T_bc = camera_arm.forward(q)
+        T_ct = invert_transform(T_bc) @ T_base_target
+        if _acceptable(plan, camera, points, T_ct, distance0):
+            kept.append(q)
+            rotations.append(T_bc[:3, :3])
+            uv = camera.project(transform_points(T_ct, points.mean(axis=0, keepdims=True)), distort=False)
+            off.append(float(np.linalg.norm(uv[0] - middle)))
+    return kept, rotations, off
+
+
 def plan_stations(camera_arm, camera: PinholeCamera, points: np.ndarray,
                   T_base_target: np.ndarray, q0, plan: StationPlan = StationPlan()) -> List[np.ndarray]:
-    """`plan.count` joint positions (the first is q0 when it qualifies), or ConfigError when too few do.
+    """`plan.count` joint positions, or ConfigError when too few qualify. Half the candidates are drawn
+    around q0, the other half around the one of them that sees the target nearest the image centre.
 
     camera_arm: the chain with the nominal hand-eye as its tool (forward(q) = T_base_camera).
     """
     plan.validate()
     q0 = np.asarray(q0, dtype=float)
-    lo, hi = camera_arm.lower + plan.joint_margin_rad, camera_arm.upper - plan.joint_margin_rad
-    if np.any(q0 < lo) or np.any(q0 > hi):
+    bounds = (camera_arm.lower + plan.joint_margin_rad, camera_arm.upper - plan.joint_margin_rad)
+    if np.any(q0 < bounds[0]) or np.any(q0 > bounds[1]):
         raise ConfigError('stations: the start pose is within joint_margin_rad of a joint limit')
-    T_target_base = invert_transform(T_base_target)
-    distance0 = np.linalg.norm(invert_transform(T_target_base @ camera_arm.forward(q0))[:3, 3])
+    distance0 = np.linalg.norm((invert_transform(camera_arm.forward(q0)) @ T_base_target)[:3, 3])
     rng = np.random.default_rng(plan.seed)
-    kept, rotations = [], []
-    for k in range(plan.candidates):
-        offset = 0.0 if k == 0 else rng.uniform(-plan.spread_rad, plan.spread_rad, q0.size)
-        q = np.clip(q0 + offset, lo, hi)
-        T_bc = camera_arm.forward(q)
-        if _acceptable(plan, camera, points, invert_transform(T_bc) @ T_base_target, distance0):
-            kept.append(q)
-            rotations.append(T_bc[:3, :3])
+    kept, rotations, off = _candidates(camera_arm, camera, points, T_base_target, q0, bounds, plan, rng,
+                                       distance0, True)
+    centre = kept[int(np.argmin(off))] if kept else q0
+    more = _candidates(camera_arm, camera, points, T_base_target, centre, bounds, plan, rng, distance0, False)
+    kept, rotations = kept + more[0], rotations + more[1]
     if len(kept) < plan.count:
         raise ConfigError(f'stations: only {len(kept)} poses with the target in view, {plan.count} needed '
                           '(start closer to the target\'s centre, or lower image_margin_px / max_tilt_deg)')

@@ -7,12 +7,14 @@ lies in the target's plane when the points are coplanar, otherwise in a plane z 
 from dataclasses import dataclass
 from functools import cached_property
 from itertools import combinations
+from pathlib import Path
 
 import numpy as np
 
 from socovs_ros.core.config_file import read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import points_in_frame
+from socovs_ros.core.scenario import scenario_from_dict
 from socovs_ros.vision.pose_estimation import is_planar, plane_frame
 from socovs_ros.vision.projected_circle import plane_basis
 
@@ -148,3 +150,16 @@ def load_target(path) -> DotTarget:
         raise ConfigError(f'{path}: points: missing')
     mapping = {key: value for key, value in data.items() if key != 'points'}
     return target_from_mapping(data['points'], mapping, where=str(path))
+
+
+def load_target_or_case(path) -> DotTarget:
+    """The target of a target file (`points`, ...) or of a scenario file (`target_points` and its
+    `target:` mapping, e.g. config/cases/*.yaml); ConfigError naming the file otherwise."""
+    data = read_yaml_mapping(path, 'target file (points, dot_diameters, polarity) or case file')
+    if 'points' in data:
+        return load_target(path)
+    if 'target_points' not in data:
+        raise ConfigError(f'{path}: neither a target file (points: missing) nor a case file '
+                          '(target_points: missing)')
+    scenario = scenario_from_dict(data, default_name=Path(path).stem, base_dir=Path(path).parent)
+    return target_from_mapping(scenario.target_points, scenario.target, where=f'{path}: target')

@@ -1,0 +1,45 @@
+"""socovs-calibrate online against mock_camera_robot: the arm driven through the stations, the bag
+solved, the mock's (off-nominal) mount recovered within 1 mm and 0.2 degrees."""
+import subprocess
+from pathlib import Path
+
+import yaml
+
+from hand_eye_rig import CASE, TRUE_HAND_EYE, hand_eye_error
+from socovs_ros.core.pose import transform_from_xyz_rpy_deg, xyz_rpy_deg_from_transform
+from socovs_ros.tools.ros_processes import executable, stop_processes
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def true_mount_case(tmp_path: Path) -> Path:
+    """The rig's case with the mock's camera at TRUE_HAND_EYE (the calibration plans with the nominal)."""
+    data = yaml.safe_load((ROOT / CASE).read_text())
+    xyz, rpy = xyz_rpy_deg_from_transform(TRUE_HAND_EYE)
+    data['robot']['model'] = str(ROOT / 'config' / 'robots' / 'crs_a255.urdf')
+    data['robot']['hand_eye'] = {'xyz': [float(v) for v in xyz], 'rpy_deg': [float(v) for v in rpy]}
+    path = tmp_path / 'true_mount.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_online_calibration_through_the_mock_recovers_the_mount(ros_domain, tmp_path):
+    case = true_mount_case(tmp_path)
+    log = open(tmp_path / 'mock.log', 'w')
+    mock = subprocess.Popen([executable('mock_camera_robot'), '--ros-args', '-p', f'scenario:={case}',
+                             '-p', 'fps:=15.0'], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        out = tmp_path / 'hand_eye.yaml'
+        run = subprocess.run([executable('socovs-calibrate'), 'online', '--target', str(case),
+                              '--out', str(out),
+                              '--bag-dir', str(tmp_path / 'bag'), '--stations', '15', '--rest-s', '1.2',
+                              '--max-joint-speed', '0.6'],
+                             capture_output=True, text=True, timeout=600)
+    finally:
+        stop_processes([mock])
+        log.close()
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert run.stdout.count('recorded') == 15
+    values = yaml.safe_load(out.read_text())['visual_servo_controller']['ros__parameters']['hand_eye']
+    mm, deg = hand_eye_error(transform_from_xyz_rpy_deg(values[:3], values[3:]), TRUE_HAND_EYE)
+    assert mm < 1.0 and deg < 0.2, run.stdout[-1500:]

@@ -19,6 +19,7 @@ setup(
         ('share/' + package_name + '/config/camera_info', glob('config/camera_info/*.yaml')),
         ('share/' + package_name + '/config/sweeps', glob('config/sweeps/*.yaml')),
         ('share/' + package_name + '/config/robots', glob('config/robots/*.urdf')),
+        ('share/' + package_name + '/config/ros2_control', glob('config/ros2_control/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.py')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'clarabel', 'opencv-python-headless', 'rosbags',

@@ -68,4 +68,70 @@
     <child link="tool0"/>
     <origin xyz="0 0 0" rpy="0 1.5707963267948966 0"/>
   </joint>
+
+  <!--
+    ros2_control (config/ros2_control/crs_a255_controllers.yaml): velocity commands, position and
+    velocity states, one <joint> per joint of the chain in the command order.
+    HARDWARE SLOT: mock_components/GenericSystem is fake hardware (it integrates the velocity command,
+    calculate_dynamics). For the real arm, replace the <plugin> line by your A255 driver's
+    hardware_interface plugin and add its <param>s (port, ...), or start launch/socovs_real.launch.py
+    with hardware_plugin:=<your plugin>, which substitutes that line. The initial positions (fake
+    hardware only) are the a255_exp3_rot60 case's initial_joints: the camera above its target.
+  -->
+  <ros2_control name="crs_a255" type="system">
+    <hardware>
+      <plugin>mock_components/GenericSystem</plugin>
+      <param name="calculate_dynamics">true</param>
+    </hardware>
+    <joint name="waist">
+      <command_interface name="velocity">
+        <param name="min">-3.67</param>
+        <param name="max">3.67</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0.01568</param>
+      </state_interface>
+      <state_interface name="velocity"/>
+    </joint>
+    <joint name="shoulder">
+      <command_interface name="velocity">
+        <param name="min">-3.67</param>
+        <param name="max">3.67</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0.6593</param>
+      </state_interface>
+      <state_interface name="velocity"/>
+    </joint>
+    <joint name="elbow">
+      <command_interface name="velocity">
+        <param name="min">-3.67</param>
+        <param name="max">3.67</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">-0.08455</param>
+      </state_interface>
+      <state_interface name="velocity"/>
+    </joint>
+    <joint name="wrist_pitch">
+      <command_interface name="velocity">
+        <param name="min">-11.8</param>
+        <param name="max">11.8</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">0.99605</param>
+      </state_interface>
+      <state_interface name="velocity"/>
+    </joint>
+    <joint name="tool_roll">
+      <command_interface name="velocity">
+        <param name="min">-23.6</param>
+        <param name="max">23.6</param>
+      </command_interface>
+      <state_interface name="position">
+        <param name="initial_value">2.64511</param>
+      </state_interface>
+      <state_interface name="velocity"/>
+    </joint>
+  </ros2_control>
 </robot>

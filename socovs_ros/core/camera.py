@@ -1,14 +1,25 @@
-"""Pinhole camera with plumb_bob distortion: projection and normalised <-> pixel conversion."""
+"""Pinhole camera with the distortion models of ROS's CameraInfo: projection, normalised <-> pixel.
+
+plumb_bob [k1, k2, p1, p2, k3] and rational_polynomial [k1, k2, p1, p2, k3, k4, k5, k6] are OpenCV's
+standard model (the latter with CALIB_RATIONAL_MODEL); equidistant [k1, k2, k3, k4] is OpenCV's
+fisheye model (cv2.fisheye), as image_pipeline and camera_calibration use them.
+"""
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from socovs_ros.core.errors import ConfigError
 
+#: The coefficients of each distortion model, in CameraInfo's order.
+DISTORTION_COEFFICIENTS = {'plumb_bob': ('k1', 'k2', 'p1', 'p2', 'k3'),
+                           'rational_polynomial': ('k1', 'k2', 'p1', 'p2', 'k3', 'k4', 'k5', 'k6'),
+                           'equidistant': ('k1', 'k2', 'k3', 'k4')}
+
 
 @dataclass(frozen=True)
 class PinholeCamera:
-    """Intrinsics of a pinhole camera; `distortion` is plumb_bob [k1, k2, p1, p2, k3]."""
+    """Intrinsics of a pinhole camera; `distortion` holds the coefficients of `distortion_model`
+    (plumb_bob: 5, rational_polynomial: 8, equidistant: 4; shorter lists are padded with zeros)."""
 
     width: int
     height: int
@@ -17,6 +28,7 @@ class PinholeCamera:
     cx: float
     cy: float
     distortion: tuple = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
+    distortion_model: str = 'plumb_bob'
 
     def __post_init__(self):
         if not (self.width > 0 and self.height > 0):
@@ -29,12 +41,16 @@ class PinholeCamera:
         for name in ('cx', 'cy'):
             if not np.isfinite(getattr(self, name)):
                 raise ConfigError(f'camera: {name} must be finite')
+        names = DISTORTION_COEFFICIENTS.get(self.distortion_model)
+        if names is None:
+            raise ConfigError(f'camera: distortion_model {self.distortion_model!r} is not one of '
+                              f'{", ".join(DISTORTION_COEFFICIENTS)}')
         d = tuple(float(v) for v in self.distortion)
-        if len(d) < 5:
-            d = d + (0.0,) * (5 - len(d))
-        if len(d) != 5 or not all(np.isfinite(d)):
-            raise ConfigError('camera: distortion must be 5 finite plumb_bob coefficients '
-                              '[k1, k2, p1, p2, k3]')
+        if len(d) < len(names):
+            d = d + (0.0,) * (len(names) - len(d))
+        if len(d) != len(names) or not all(np.isfinite(d)):
+            raise ConfigError(f'camera: distortion must be {len(names)} finite {self.distortion_model} '
+                              f'coefficients [{", ".join(names)}], got {len(d)}')
         object.__setattr__(self, 'distortion', d)
 
     @property
@@ -59,12 +75,23 @@ class PinholeCamera:
         return (np.asarray(uv, dtype=float).reshape(-1, 2) - (self.cx, self.cy)) / (self.fx, self.fy)
 
     def distort_normalized(self, xy: np.ndarray) -> np.ndarray:
-        """Apply plumb_bob distortion to normalised coordinates (n, 2)."""
+        """Apply the distortion to normalised coordinates (n, 2)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        k1, k2, p1, p2, k3 = self.distortion
         x, y = xy[:, 0], xy[:, 1]
         r2 = x * x + y * y
+        if self.distortion_model == 'equidistant':
+            r = np.sqrt(r2)
+            theta = np.arctan(r)
+            t2 = theta * theta
+            k1, k2, k3, k4 = self.distortion
+            theta_d = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+            scale = np.divide(theta_d, r, out=np.ones_like(r), where=r > 1e-12)
+            return xy * scale[:, None]
+        k1, k2, p1, p2, k3 = self.distortion[:5]
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        if self.distortion_model == 'rational_polynomial':
+            k4, k5, k6 = self.distortion[5:]
+            radial = radial / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
         xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
         yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
         return np.column_stack((xd, yd))

@@ -19,7 +19,7 @@ from std_msgs.msg import Header
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform
-from socovs_ros.vision.camera_info import camera_from_calibration
+from socovs_ros.vision.camera_info import camera_from_calibration, check_image_bounds
 
 #: Channels of the image encodings the tracker accepts.
 IMAGE_CHANNELS = {'mono8': 1, 'bgr8': 3, 'rgb8': 3}
@@ -109,7 +109,7 @@ def image_to_msg(image: np.ndarray, header: Header, encoding: str = 'mono8') -> 
 
 
 def camera_from_msg(msg: CameraInfo) -> PinholeCamera:
-    """Intrinsics from a sensor_msgs/CameraInfo (K, and D of a plumb_bob model)."""
+    """Intrinsics from a sensor_msgs/CameraInfo (K, and D of its distortion model)."""
     try:
         return camera_from_calibration(msg.width, msg.height, msg.k, msg.d, msg.distortion_model)
     except ConfigError as error:
@@ -118,24 +118,34 @@ def camera_from_msg(msg: CameraInfo) -> PinholeCamera:
 
 class CameraInfoReader:
     """camera_from_msg for a stream of CameraInfo: a message with the same size, model, D and K as the
-    last one accepted is not parsed again (cameras publish one with every image)."""
+    last one accepted is not parsed again (cameras publish one with every image). With `image_bounds`
+    ([u_min, v_min, u_max, v_max], e.g. the controller's (3.22) bounds), a CameraInfo whose image does
+    not contain them is refused too, naming both."""
 
-    def __init__(self):
+    def __init__(self, image_bounds=None):
         self.camera: Optional[PinholeCamera] = None
+        self.image_bounds = image_bounds
         self._key = None
 
     def read(self, msg: CameraInfo) -> bool:
         """Update `camera` from msg; True when it changed. Raises MalformedMessage like camera_from_msg."""
-        key = (msg.width, msg.height, msg.distortion_model, msg.k.tobytes(), msg.d.tobytes())
+        key = (msg.width, msg.height, msg.distortion_model, msg.k.tobytes(), msg.d.tobytes(),
+               None if self.image_bounds is None else tuple(self.image_bounds))
         if key == self._key:
             return False
         camera = camera_from_msg(msg)
+        if self.image_bounds is not None:
+            try:
+                check_image_bounds(self.image_bounds, camera.width, camera.height)
+            except ConfigError as error:
+                raise MalformedMessage(str(error)) from None
         self._key, changed, self.camera = key, camera != self.camera, camera
         return changed
 
 
 def camera_to_msg(camera: PinholeCamera, header: Header) -> CameraInfo:
-    msg = CameraInfo(header=header, width=camera.width, height=camera.height, distortion_model='plumb_bob')
+    msg = CameraInfo(header=header, width=camera.width, height=camera.height,
+                     distortion_model=camera.distortion_model)
     msg.d = list(camera.distortion)
     msg.k = camera.matrix.reshape(-1).tolist()
     msg.r = np.eye(3).reshape(-1).tolist()

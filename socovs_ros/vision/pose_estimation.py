@@ -23,6 +23,7 @@ import numpy as np
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import invert_transform, points_in_frame, theta_u, transform
+from socovs_ros.vision.camera_info import undistort_points
 
 POSE_METHODS = ('auto', 'ippe', 'homography', 'sqpnp', 'iterative')
 #: IPPE's two solutions count as equally good (then continuity decides) when the second one's RMS
@@ -71,11 +72,9 @@ def undistort_pixels(camera: PinholeCamera, image_px: np.ndarray, with_area_scal
     the local area scale of the mapping (n,) (else None)."""
     if not camera.has_distortion:
         return image_px.copy(), np.ones(len(image_px)) if with_area_scale else None
-    K, D = camera.matrix, np.asarray(camera.distortion)
     pts = image_px if not with_area_scale else np.concatenate(
         (image_px, image_px + [1.0, 0.0], image_px + [0.0, 1.0]))
-    out = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D, P=K, criteria=_UNDISTORT_CRITERIA)
-    out = out.reshape(-1, 2)
+    out = undistort_points(camera, pts.reshape(-1, 2), _UNDISTORT_CRITERIA)
     n = len(image_px)
     if not with_area_scale:
         return out, None

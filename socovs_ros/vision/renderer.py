@@ -3,7 +3,7 @@
 Each dot is the exact image of a circle (the conic of `projected_circle`), drawn with analytic
 anti-aliasing: a pixel's coverage is the area of the unit pixel square on the inside of the tangent
 line of the ellipse boundary (the edge's signed distance and direction, computed in the distorted
-image through the Jacobian of the undistortion map). Lens distortion (plumb_bob) is rendered by
+image through the Jacobian of the undistortion map). Lens distortion (any model of core.camera) is rendered by
 inverse-mapping every pixel of a dot's bounding box to undistorted coordinates. The scene is
 radiometric: image = lighting (a gradient, vignetting) × reflectance, blurred (defocus, then motion),
 plus Gaussian noise, clipped to 8 bits, optionally JPEG-compressed; pixels outside the image are
@@ -22,6 +22,7 @@ import numpy as np
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform_points
+from socovs_ros.vision.camera_info import undistort_points
 from socovs_ros.vision.print_layout import PrintLayout, PrintTexture, draw_print, print_frame
 from socovs_ros.vision.projected_circle import circle_boundaries, circle_conics
 from socovs_ros.vision.target import DotTarget
@@ -103,8 +104,7 @@ def _undistortion_map(camera: PinholeCamera) -> np.ndarray:
     u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
     pixels = np.stack((u, v), axis=-1).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-12)
-    undistorted = cv2.undistortPoints(pixels, camera.matrix, np.asarray(camera.distortion), P=camera.matrix,
-                                      criteria=criteria)
+    undistorted = undistort_points(camera, pixels.reshape(-1, 2), criteria)
     return undistorted.reshape(camera.height, camera.width, 2)
 
 

@@ -120,3 +120,18 @@ def test_statistics_count_each_rate(spec, single):
         lo, hi = row['converged']['ci']
         assert lo <= row['converged']['p'] <= hi
         assert np.isfinite(row['retreat_m'][0])
+
+
+def test_wilson_intervals_hold_the_proportion_and_the_plot_draws_0_and_100_percent(tmp_path):
+    for n in range(1, 300):
+        for k in (0, 1, n // 2, n - 1, n):
+            low, high = wilson_interval(k, n)
+            assert 0.0 <= low <= k / n <= high <= 1.0, (k, n)
+    # the crash of issue #17: a method at 0 % and 100 % gave matplotlib a negative yerr
+    from types import SimpleNamespace
+    from socovs_ros.tools.sweep import RATES
+    rows = {method: {rate: {'p': k / 14, 'ci': wilson_interval(k, 14)} for rate in RATES}
+            for method, k in (('none', 0), ('all', 14))}
+    path = tmp_path / 'rates.png'
+    sweep_cli.plot(SimpleNamespace(name='edge', tasks=14), rows, path)
+    assert path.stat().st_size > 1000

@@ -168,7 +168,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> Tuple[float,
     p = successes / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # clipped to hold p itself: at p = 0 or 1 rounding put the bound just past it (a negative error bar)
+    return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))
 
 
 def statistics(spec: SweepSpec, results: List[dict]) -> Dict[str, dict]:

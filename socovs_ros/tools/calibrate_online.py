@@ -21,7 +21,7 @@ from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.hand_eye_stations import StationPlan, plan_stations
 from socovs_ros.core.pose import transform_from_xyz_rpy_deg
 from socovs_ros.core.robot import RobotModel
-from socovs_ros.tools.run_bag import RunBag, type_name
+from socovs_ros.tools.run_bag import RunBag, offered, type_name
 from socovs_ros.vision.hand_eye import MIN_STATIONS
 from socovs_ros.vision.target import load_target_or_case
 from socovs_ros.vision.tracker import DotTracker
@@ -76,7 +76,7 @@ class Routine:
         name, text = '/' + topic.lstrip('/'), type_name(msg_type)
 
         def on_message(data: bytes) -> None:
-            self.bag.write(name, text, data, time.time_ns())
+            self.bag.write(name, text, data, time.time_ns(), offered(self.node, name, self.bag))
             handler(deserialize_message(data, msg_type))
         self.node.create_subscription(msg_type, topic, on_message, qos, raw=True)
 

@@ -15,7 +15,7 @@ from typing import List, Optional
 import numpy as np
 
 from socovs_ros.tools.ros_processes import CONTROLLER, NodeProcesses
-from socovs_ros.tools.run_bag import RunBag, type_name
+from socovs_ros.tools.run_bag import RunBag, offered, type_name
 
 #: After servoing began, a loop that stays 'lost' or 'fault' this long has failed.
 FAILURE_PERSISTENCE_S = 3.0
@@ -108,7 +108,7 @@ class LoopRecorder:
 
         def on_message(data: bytes) -> None:
             if self.bag is not None:
-                self.bag.write(name, type_text, data, time.time_ns())
+                self.bag.write(name, type_text, data, time.time_ns(), offered(self.node, name, self.bag))
             if handler is not None:
                 handler(deserialize_message(data, msg_type))
         self.node.create_subscription(msg_type, topic, on_message, qos, raw=True)

@@ -21,12 +21,12 @@ RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class TrackerHarness:
-    def __init__(self, context, hint):
+    def __init__(self, context, hint, extra=()):
         self.context = context
         xyz, rpy = xyz_rpy_deg_from_transform(hint)
         self.node = FeatureTrackerNode(context=self.context, parameter_overrides=[
             Parameter('scenario', value='case1_general'),
-            Parameter('initial_pose_hint', value=[float(v) for v in np.concatenate((xyz, rpy))])])
+            Parameter('initial_pose_hint', value=[float(v) for v in np.concatenate((xyz, rpy))]), *extra])
         self.probe = rclpy.create_node('probe', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -82,8 +82,8 @@ def spin_until(h, condition, timeout=2.0) -> bool:
 def tracker(ros_contexts):
     made = []
 
-    def make(hint=SCENARIO.initial_pose):
-        made.append(TrackerHarness(ros_contexts(), hint))
+    def make(hint=SCENARIO.initial_pose, extra=()):
+        made.append(TrackerHarness(ros_contexts(), hint, extra))
         return made[-1]
     yield make
     for h in made:
@@ -203,3 +203,30 @@ def test_every_rejection_kind_is_logged_on_its_own_throttle_and_in_diagnostics(t
     values = c.diagnostic_values(arrays[-1].status[0])
     assert values['images'] == '6' and values['ok_frames'] == '0'
     assert values['rejected_image_encoding'] == '3' and values['rejected_image_stamp'] == '3'
+
+
+def test_status_names_the_task_and_the_camera(tracker):
+    h = tracker()
+    h.send(T_target_camera=SCENARIO.initial_pose)
+    status = h.statuses[-1]
+    assert status.name == 'feature_tracker: tracking' and status.hardware_id == 'camera_optical_frame'
+
+
+def test_the_opt_in_debug_image_shows_the_found_dots(tracker):
+    from rclpy.qos import qos_profile_sensor_data
+    plain = tracker()
+    assert plain.probe.count_publishers('feature_tracker/debug_image') == 0     # off by default
+    h = tracker(extra=[Parameter('debug_image', value=True)])
+    images = []
+    h.probe.create_subscription(Image, 'feature_tracker/debug_image', images.append, qos_profile_sensor_data)
+    assert spin_until(h, lambda: h.node.debug_pub.get_subscription_count() > 0)
+    header = h.send(T_target_camera=SCENARIO.initial_pose)
+    assert spin_until(h, lambda: images)
+    debug = images[-1]
+    assert debug.encoding == 'bgr8' and debug.header.stamp == header.stamp
+    pixels = c.image_from_msg(debug)
+    assert (debug.width, debug.height) == (SCENARIO.camera.width, SCENARIO.camera.height)
+    # the green circles of the found dots and the red status text, on a grey camera image
+    green = (pixels[..., 1] > 150) & (pixels[..., 0] < 60) & (pixels[..., 2] < 60)
+    red = (pixels[..., 2] > 150) & (pixels[..., 0] < 60) & (pixels[..., 1] < 60)
+    assert green.sum() > 4 * 20 and red.sum() > 20

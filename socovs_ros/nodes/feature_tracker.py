@@ -13,6 +13,13 @@ reprojection_error_px, time_ms, prior (what ordered the dots: previous_frame, hi
 good pose), none), and the
 counters of rejected messages by kind. `/diagnostics` (DiagnosticArray) at 1 Hz: the last status with
 the counters of images, ok frames and rejections. Each kind of rejection is logged, throttled on its own.
+Both statuses are named `feature_tracker: tracking` (the `node: task` convention of
+diagnostic_aggregator) with hardware_id the camera's frame_id (from its CameraInfo).
+
+`~/debug_image` (sensor_msgs/Image bgr8, sensor-data QoS, the image's header), opt-in with
+`debug_image: true`, drawn only while something subscribes: the frame with each found dot circled and
+numbered, the model reprojected from the pose and the status with its reason (vision.debug_view); view
+it in rqt_image_view or Foxglove.
 
 Reacquisition (`vision.session.TrackingSession`): the dots are ordered by a prior only while it is
 recent (`prior_timeout`): the `initial_pose_hint` for that long after start-up, the last good pose for
@@ -33,11 +40,12 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from socovs_ros.core.pose import invert_transform
 from socovs_ros.nodes.conversions import (RECORD_QOS, CameraInfoReader, InputGuard, MalformedMessage,
-                                          check_stamp, diagnostic, diagnostic_values, polygon_from_points,
-                                          pose_msg_from_transform)
+                                          check_stamp, diagnostic, diagnostic_values, image_to_msg,
+                                          polygon_from_points, pose_msg_from_transform)
 from socovs_ros.nodes.parameters import LiveParameters, Spec, declare, pose_parameter
 from socovs_ros.nodes.runtime import run
 from socovs_ros.nodes.targets import dot_target
+from socovs_ros.vision.debug_view import debug_image
 from socovs_ros.vision.encodings import ENCODINGS, ImageFormatError, image_from_buffer
 from socovs_ros.vision.session import TrackingSession
 from socovs_ros.vision.tracker import DotTracker
@@ -53,6 +61,8 @@ SPECS = (
          'roughly at start-up, to order dots of identical sizes (the operator\'s initialisation); '
          'unset: none',
          read_only=True),
+    Spec('debug_image', False, 'publish ~/debug_image (the frame with what the tracker found; drawn only '
+         'while subscribed)', read_only=True),
     Spec('max_image_age', 0.5, 'images older than this (s, by header stamp) are dropped', (0.001, 60.0)),
     Spec('prior_timeout', 2.0, 'the initial_pose_hint (after start-up) and the last good pose (after it was '
          'measured) order the dots only this long (s); later the dots are detected from scratch',
@@ -76,6 +86,9 @@ class FeatureTrackerNode(Node):
         self.tracker, self.session = None, None
         self.counts = {'images': 0, 'ok': 0}
         self.last_status = None
+        self.hardware_id = ''              # the camera's frame_id, from its CameraInfo
+        self.debug_pub = self.create_publisher(Image, '~/debug_image', qos_profile_sensor_data) \
+            if fixed['debug_image'] else None
         self.features_pub = self.create_publisher(PolygonStamped, '~/features', OUTPUT_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, '~/target_pose', OUTPUT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', RECORD_QOS)
@@ -89,6 +102,7 @@ class FeatureTrackerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        self.hardware_id = msg.header.frame_id
         try:
             if not self.camera_info.read(msg):
                 return
@@ -143,6 +157,8 @@ class FeatureTrackerNode(Node):
                   'prior': prior}
         self._publish_status(ok, result.reason if ok else f'{result.status}: {result.reason}', stamp, now,
                              values)
+        if self.debug_pub is not None and self.debug_pub.get_subscription_count() > 0:
+            self.debug_pub.publish(image_to_msg(debug_image(image, result, self.tracker), msg.header, 'bgr8'))
 
     def _publish_status(self, ok: bool, reason: str, stamp: float, now: float, values: dict) -> None:
         values = {'stamp': f'{stamp:.9f}', 'received': f'{now:.9f}', 'reason': reason,
@@ -150,17 +166,22 @@ class FeatureTrackerNode(Node):
                      'time_ms': float('nan'), 'reprojection_error_px': float('nan'), 'prior': 'none'},
                   **values, **self.guard.summary()}
         level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
-        self.last_status = diagnostic(self.get_fully_qualified_name(), level, 'ok' if ok else 'lost', values)
+        self.last_status = diagnostic(self._status_name(), level, 'ok' if ok else 'lost', values,
+                                      self.hardware_id)
         self.status_pub.publish(self.last_status)
+
+    def _status_name(self) -> str:
+        return f'{self.get_name()}: tracking'
 
     def _publish_diagnostics(self) -> None:
         counters = {'images': self.counts['images'], 'ok_frames': self.counts['ok'], **self.guard.summary()}
         if self.last_status is None:
-            status = diagnostic(self.get_fully_qualified_name(), DiagnosticStatus.WARN, 'waiting',
-                                {'reason': 'no image yet', **counters})
+            status = diagnostic(self._status_name(), DiagnosticStatus.WARN, 'waiting',
+                                {'reason': 'no image yet', **counters}, self.hardware_id)
         else:
             last = self.last_status
-            status = diagnostic(last.name, last.level, last.message, {**diagnostic_values(last), **counters})
+            status = diagnostic(last.name, last.level, last.message, {**diagnostic_values(last), **counters},
+                                last.hardware_id)
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)

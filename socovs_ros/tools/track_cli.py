@@ -31,6 +31,7 @@ from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, x
 from socovs_ros.tools.cli import OneLineParser
 from socovs_ros.tools.track_sources import Bag, Frame, read_image, sequence_files, sequence_frames
 from socovs_ros.vision.camera_info import load_camera_info
+from socovs_ros.vision.debug_view import debug_image
 from socovs_ros.vision.pose_estimation import POSE_METHODS, estimate_pose, undistort_pixels
 from socovs_ros.vision.session import TrackingSession
 from socovs_ros.vision.target import load_target
@@ -74,28 +75,6 @@ def describe(record: dict) -> str:
                      + ', '.join(f'{z:.4f}' for z in record['depths_m']) + ' m')
     lines.append(f'  {record["time_ms"]:.2f} ms')
     return '\n'.join(lines)
-
-
-def debug_image(image: np.ndarray, result: TrackResult, tracker: DotTracker) -> np.ndarray:
-    """The image with each found dot circled and numbered, and the model reprojected from the pose (+)."""
-    if image.dtype != np.uint8:
-        image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX, cv2.CV_8U)
-    if image.ndim == 3 and image.shape[2] == 2:      # yuv422: its luma
-        image = np.ascontiguousarray(image[..., 1])
-    canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else \
-        np.ascontiguousarray(image[..., :3])
-    for i, (u, v) in enumerate(result.image_points_px):
-        if not result.lost[i]:
-            centre = (int(round(u)), int(round(v)))
-            cv2.circle(canvas, centre, 6, (0, 200, 0), 1, cv2.LINE_AA)
-            cv2.putText(canvas, str(i), (centre[0] + 8, centre[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                        (0, 200, 0), 1, cv2.LINE_AA)
-    if result.pose is not None:
-        for u, v in tracker.project(result.pose.T_camera_target):
-            cv2.drawMarker(canvas, (int(round(u)), int(round(v))), (0, 0, 255), cv2.MARKER_CROSS, 10, 1)
-    cv2.putText(canvas, result.status + (f': {result.reason}' if result.reason else ''), (5, 15),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 255), 1, cv2.LINE_AA)
-    return canvas
 
 
 def parse_hint(text: str, target, camera) -> np.ndarray:

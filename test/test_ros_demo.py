@@ -158,6 +158,13 @@ def test_demo_on_the_a255_reports_the_executed_joints(tmp_path):
     margin = np.minimum(q - robot.lower, robot.upper - q).min()
     assert 0.0 < margin <= summary['min_joint_margin'] + 1e-12
     assert summary['max_joint_speed_ratio'] == pytest.approx(speed_ratio, abs=1e-12)
+    # the bag replays through socovs-track with no flag but --out: its target.yaml is the run's target
+    replay = subprocess.run([str(Path(DEMO).parent / 'socovs-track'), '--bag',
+                             str(out / 'a255_exp3_rot60_soco_ros_bag'), '--out', str(tmp_path / 'replay')],
+                            capture_output=True, text=True, timeout=300)
+    frames = json.loads((tmp_path / 'replay' / 'frames.json').read_text())
+    ok = sum(f['status'] == 'ok' for f in frames)
+    assert len(frames) > 100 and ok >= 0.99 * len(frames), replay.stdout[-1000:] + replay.stderr
 
 
 def test_demo_stops_its_nodes_on_ctrl_c(tmp_path):

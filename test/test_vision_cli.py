@@ -12,7 +12,7 @@ import pytest
 from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, xyz_rpy_deg_from_transform
 from socovs_ros.vision.camera_info import load_camera_info
 from socovs_ros.vision.renderer import RenderOptions, render_target
-from socovs_ros.vision.target import load_target
+from socovs_ros.vision.target import load_target, load_target_or_case, target_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACK = Path(sys.executable).parent / 'socovs-track'
@@ -239,3 +239,28 @@ def test_bag_errors_are_one_line_exit_2(equal_target, tmp_path):
     done = run('--bag', bag, '--camera-info', CAMERA_INFO, '--target', equal_target,
                '--hint', hint_text(sequence_poses()[0]), '--out', tmp_path / 'o')
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_a_bag_with_its_own_target_file_and_a_case_file_as_target(equal_target, tmp_path):
+    bag = tmp_path / 'run'
+    truths = write_bag(bag, 'mcap', equal_target)
+    hint = hint_text(sequence_poses()[0])
+    done = run('--bag', bag, '--hint', hint, '--out', tmp_path / 'o')
+    assert done.returncode == 2 and '--target: required (the bag holds no target.yaml)' in done.stderr
+    # socovs-demo's layout: the target it used inside the bag directory, read back as a target file
+    target = load_target(equal_target)
+    (bag / 'target.yaml').write_text(target_yaml(target, 'test'))
+    assert np.array_equal(load_target(bag / 'target.yaml').points, target.points)
+    out = tmp_path / 'own'
+    done = run('--bag', bag, '--hint', hint, '--out', out)
+    assert done.returncode == 0, done.stdout + done.stderr
+    check_stream_outputs(out, truths, [f'/camera/image_raw#{k}' for k in range(8)])
+    # a case file names its target too: the demo's a255 case (dots of 3.5-5 mm)
+    case = ROOT / 'config' / 'cases' / 'a255_exp3_rot60.yaml'
+    case_target = load_target_or_case(case)
+    path = tmp_path / 'case.png'
+    cv2.imwrite(str(path), render_target(load_camera_info(CAMERA_INFO), case_target, POSE).image)
+    done = run(path, '--camera-info', CAMERA_INFO, '--target', case)
+    assert done.returncode == 0 and 'status: ok' in done.stdout, done.stdout + done.stderr
+    done = run(path, '--camera-info', CAMERA_INFO, '--target', ROOT / 'config' / 'crs_a255.yaml')
+    assert done.returncode == 2 and 'neither a target file' in done.stderr

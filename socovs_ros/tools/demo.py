@@ -25,6 +25,8 @@ from socovs_ros.tools.loop_parameters import loop_parameters
 from socovs_ros.tools.loop_recorder import (LoopRecorder, build_trajectory, executed_joints, joint_summary,
                                             longest_gap, run_loop, sample_times)
 from socovs_ros.tools.ros_processes import CONTROLLER, NodeProcesses
+from socovs_ros.tools.track_sources import BAG_TARGET
+from socovs_ros.vision.target import target_from_mapping, target_yaml
 
 
 def write_summary(out_dir: Path, stem: str, summary: dict) -> List[Path]:
@@ -47,6 +49,13 @@ def _progress(elapsed: float, state, values: dict) -> None:
           f'position {values.get("position_error_m", "?")} m  '
           f'rotation {values.get("rotation_error_deg", "?")} deg',
           file=sys.stderr, flush=True)
+
+
+def write_bag_target(bag: Path, scenario) -> None:
+    """The target the run used as <bag>/target.yaml: `socovs-track --bag` replays with it by default."""
+    target = target_from_mapping(scenario.target_points, scenario.target, where=f'{scenario.name}: target')
+    (bag / BAG_TARGET).write_text(target_yaml(target, f'The target of {scenario.name}, as the demo used it '
+                                              '(socovs-track --bag reads it from here).'), encoding='utf-8')
 
 
 def main(argv=None) -> int:
@@ -115,6 +124,7 @@ def main(argv=None) -> int:
         if recorder.bag is not None:
             recorder.close()                  # the bag is complete once the recorder is closed
             summary['bag_messages'] = sum(recorder.bag.counts.values())
+            write_bag_target(bag, scenario)
         written = write_summary(out_dir, stem, summary)
         from socovs_ros.tools.plots import JointRecord, plot_trajectory
         joints = None

@@ -3,7 +3,10 @@
     socovs-track IMAGE --camera-info config/camera_info/firefly_mv.yaml \\
         --target config/targets/crs_a255_dots.yaml [--hint POSE|POINTS] [--json OUT] [--debug-image OUT.png]
     socovs-track --sequence DIR|GLOB --camera-info CAMERA.yaml --target TARGET.yaml --out DIR [--hint ...]
-    socovs-track --bag PATH --topic /camera/image_raw --target TARGET.yaml --out DIR [--camera-info ...]
+    socovs-track --bag PATH --topic /camera/image_raw [--target TARGET.yaml] --out DIR [--camera-info ...]
+
+`--target` is a target file or a case file (its target_points and target: mapping); a bag directory
+holding target.yaml (socovs-demo writes the target it used there) needs none.
 
 `--hint` orders dots of identical sizes at the first frame: the pose of the target in the camera,
 `x,y,z,roll,pitch,yaw_deg` (m, degrees), or the image points `u0,v0,u1,v1,...` (distorted pixels, in
@@ -29,12 +32,12 @@ import numpy as np
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, xyz_rpy_deg_from_transform
 from socovs_ros.tools.cli import OneLineParser
-from socovs_ros.tools.track_sources import Bag, Frame, read_image, sequence_files, sequence_frames
+from socovs_ros.tools.track_sources import BAG_TARGET, Bag, Frame, read_image, sequence_files, sequence_frames
 from socovs_ros.vision.camera_info import load_camera_info
 from socovs_ros.vision.debug_view import debug_image
 from socovs_ros.vision.pose_estimation import POSE_METHODS, estimate_pose, undistort_pixels
 from socovs_ros.vision.session import TrackingSession
-from socovs_ros.vision.target import load_target
+from socovs_ros.vision.target import load_target_or_case
 from socovs_ros.vision.tracker import DotTracker, TrackResult
 
 CONTACT_SHEET_FRAMES = 48
@@ -162,6 +165,15 @@ def contact_sheet(frames: list) -> np.ndarray:
     return np.vstack([np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)])
 
 
+def _target_path(args) -> str:
+    """--target, or the bag directory's own target file."""
+    if args.target:
+        return args.target
+    if args.bag and (Path(args.bag) / BAG_TARGET).is_file():
+        return str(Path(args.bag) / BAG_TARGET)
+    raise ConfigError('--target: required' + (f' (the bag holds no {BAG_TARGET})' if args.bag else ''))
+
+
 def main(argv=None) -> int:
     parser = OneLineParser(prog='socovs-track', description='Find a dot target in an image, a sequence or a '
                            'rosbag2; print the dots and the pose.')
@@ -176,8 +188,9 @@ def main(argv=None) -> int:
     parser.add_argument('--camera-info', metavar='CAMERA.yaml',
                         help='ROS camera_calibration YAML (see config/camera_info/); a bag\'s own CameraInfo '
                         'otherwise')
-    parser.add_argument('--target', required=True, metavar='TARGET.yaml',
-                        help='dot target (see config/targets/)')
+    parser.add_argument('--target', metavar='TARGET.yaml',
+                        help='dot target: a target file (config/targets/) or a case file (config/cases/); '
+                        f'for a bag directory holding {BAG_TARGET} (socovs-demo\'s), that one by default')
     parser.add_argument('--hint', metavar='POSE|POINTS', help='x,y,z,roll,pitch,yaw_deg of the target in the '
                         'camera, or u0,v0,u1,v1,... (image points in target order): orders identical dots')
     parser.add_argument('--pose-method', choices=POSE_METHODS, default='auto', help='pose estimation method')
@@ -194,7 +207,7 @@ def main(argv=None) -> int:
                               f'{": " + ", ".join(sources) if sources else ""}')
         if not args.image and not args.out:
             raise ConfigError(f'{sources[0]}: needs --out DIR')
-        target = load_target(args.target)
+        target = load_target_or_case(_target_path(args))
         bag = Bag(args.bag, args.topic) if args.bag else None
         camera = load_camera_info(args.camera_info) if args.camera_info else (bag.camera() if bag else None)
         if camera is None:

@@ -18,6 +18,8 @@ from socovs_ros.vision.camera_info import camera_from_calibration
 from socovs_ros.vision.encodings import ImageFormatError, image_from_buffer
 
 IMAGE_SUFFIXES = ('.png', '.jpg', '.jpeg', '.bmp', '.tif', '.tiff', '.pgm', '.ppm')
+#: The target file a bag directory may hold (socovs-demo writes the one it used): --target's default.
+BAG_TARGET = 'target.yaml'
 #: Files of a sequence are taken to be this far apart in time (s) (the node's prior_timeout counts on it).
 SEQUENCE_PERIOD_S = 1.0 / 30.0
 

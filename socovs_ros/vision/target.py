@@ -163,3 +163,12 @@ def load_target_or_case(path) -> DotTarget:
                           '(target_points: missing)')
     scenario = scenario_from_dict(data, default_name=Path(path).stem, base_dir=Path(path).parent)
     return target_from_mapping(scenario.target_points, scenario.target, where=f'{path}: target')
+
+
+def target_yaml(target: DotTarget, comment: str = '') -> str:
+    """The target as a target file (points, dot_diameters, polarity) that load_target reads back."""
+    lines = [f'# {line}' for line in comment.splitlines()] + ['points:']
+    lines += [f'  - [{", ".join(repr(float(v)) for v in p)}]' for p in target.points]
+    lines += [f'dot_diameters: [{", ".join(repr(float(d)) for d in target.dot_diameters)}]   # metres',
+              f'polarity: {target.polarity}', '']
+    return '\n'.join(lines)

@@ -44,6 +44,7 @@ setup(
             'socovs-sweep = socovs_ros.tools.sweep_cli:main',
             'socovs-keystore = socovs_ros.tools.keystore_cli:main',
             'socovs-calibrate = socovs_ros.tools.calibrate_cli:main',
+            'socovs-target = socovs_ros.tools.target_cli:main',
         ],
     },
 )

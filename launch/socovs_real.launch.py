@@ -33,6 +33,9 @@ ARGUMENTS = (
     ('urdf_file', '', "the arm's URDF ('': config/robots/crs_a255.urdf)"),
     ('ros2_control', 'true', 'start controller_manager and the two controllers (false: your own bring-up)'),
     ('hardware_plugin', 'mock_components/GenericSystem', "ros2_control hardware plugin: your A255 driver's"),
+    ('servo', 'true', 'start the tracker, the controller and the watchdog (false: the arm only, e.g. for '
+     'socovs-calibrate online)'),
+    ('debug_image', 'false', "feature_tracker's ~/debug_image for rqt_image_view or Foxglove"),
 )
 
 
@@ -59,12 +62,14 @@ def nodes(context):
                   'start_enabled': _true(context, 'start_enabled')}
     watchdog = {**node_parameters(files, 'command_watchdog', ns), **sim_time, 'space': 'joint',
                 'joint_controller': controller.get('joint_controller', 'forward_velocity_controller')}
+    tracker = {**node_parameters(files, 'feature_tracker', ns), **common,
+               'debug_image': _true(context, 'debug_image')}
     launched = [
         Node(package='robot_state_publisher', executable='robot_state_publisher', namespace=ns,
-             parameters=[{'robot_description': urdf, **sim_time}], output='screen'),
+             parameters=[{'robot_description': urdf, **sim_time}], output='screen')]
+    servo = [
         Node(package='socovs_ros', executable='feature_tracker', name='feature_tracker', namespace=ns,
-             parameters=[{**node_parameters(files, 'feature_tracker', ns), **common}], remappings=camera,
-             output='screen'),
+             parameters=[tracker], remappings=camera, output='screen'),
         Node(package='socovs_ros', executable='visual_servo_controller', name='visual_servo_controller',
              namespace=ns, parameters=[controller], output='screen',
              remappings=camera[1:] + [(f'{watchdog["joint_controller"]}/commands',
@@ -72,6 +77,8 @@ def nodes(context):
         Node(package='socovs_ros', executable='command_watchdog', name='command_watchdog', namespace=ns,
              parameters=[watchdog], output='screen'),
     ]
+    if _true(context, 'servo'):
+        launched += servo
     if _true(context, 'ros2_control'):
         launched += [
             Node(package='controller_manager', executable='ros2_control_node', namespace=ns, output='screen',

@@ -132,6 +132,9 @@ def test_the_hardware_plugin_replaces_the_fake_hardware(launch_module):
     assert launch_module.MOCK_PLUGIN not in description
     assert URDF.read_text().count(launch_module.MOCK_PLUGIN) == 1
     assert 'ros2_control_node' not in launched(launch_module, ros2_control='false')
+    arm_only = launched(launch_module, servo='false')        # socovs-calibrate online drives the arm
+    assert set(arm_only) == {'robot_state_publisher', 'ros2_control_node', 'spawner'}
+    assert launched(launch_module, debug_image='true')['feature_tracker']['parameters'][0]['debug_image']
 
 
 def test_the_urdf_ros2_control_section_matches_the_chain():

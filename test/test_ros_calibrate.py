@@ -1,5 +1,6 @@
-"""socovs-calibrate online against mock_camera_robot: the arm driven through the stations, the bag
-solved, the mock's (off-nominal) mount recovered within 1 mm and 0.2 degrees."""
+"""socovs-calibrate online against mock_camera_robot (images with noise of 3 grey levels): the arm
+driven through the stations, the bag solved, the mock's (off-nominal) mount recovered within 1 mm and
+0.2 degrees."""
 import subprocess
 from pathlib import Path
 
@@ -27,7 +28,8 @@ def test_online_calibration_through_the_mock_recovers_the_mount(ros_domain, tmp_
     case = true_mount_case(tmp_path)
     log = open(tmp_path / 'mock.log', 'w')
     mock = subprocess.Popen([executable('mock_camera_robot'), '--ros-args', '-p', f'scenario:={case}',
-                             '-p', 'fps:=15.0'], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+                             '-p', 'fps:=15.0', '-p', 'noise_sigma:=3.0'],
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         out = tmp_path / 'hand_eye.yaml'
         run = subprocess.run([executable('socovs-calibrate'), 'online', '--target', str(case),

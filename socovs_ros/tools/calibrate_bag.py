@@ -27,11 +27,13 @@ class RestRule:
     settle_s: float = 0.3
     still_rad: float = 2e-4
     min_images: int = 3          # a station needs this many tracked images at rest
+    max_images: int = 10         # and tracks at most this many (their median is the station's)
 
     def validate(self) -> 'RestRule':
-        if not (self.settle_s > 0.0 and self.still_rad > 0.0 and self.min_images >= 1):
-            raise ConfigError(f'rest rule: settle_s, still_rad must be positive and min_images >= 1, got '
-                              f'{self.settle_s}, {self.still_rad}, {self.min_images}')
+        if not (self.settle_s > 0.0 and self.still_rad > 0.0 and 1 <= self.min_images <= self.max_images):
+            raise ConfigError(f'rest rule: settle_s, still_rad must be positive and 1 <= min_images <= '
+                              f'max_images, got {self.settle_s}, {self.still_rad}, {self.min_images}, '
+                              f'{self.max_images}')
         return self
 
 
@@ -66,24 +68,28 @@ def _at_rest(stamps: np.ndarray, q: np.ndarray, t: float, rule: RestRule):
 
 
 def bag_stations(bag: Bag, chain, tracker: DotTracker, joint_topic: str, rule: RestRule = RestRule()):
-    """(stations, joint positions of each, frames tracked, frames at rest) from the bag."""
+    """(stations, joint positions of each, images read, images tracked at rest) from the bag. Only
+    images at rest are tracked, at most rule.max_images per station."""
     rule.validate()
     stamps, q = joint_series(bag, joint_topic, chain.joint_names)
-    session = TrackingSession(tracker)
+    session = None
     groups: List[list] = []          # [joints, [points_px, ...]]
-    frames = rested = 0
+    frames = tracked = 0
     for frame in bag.frames():
-        if frame.image is None:
-            continue
         frames += 1
-        result, _ = session.process(frame.image, frame.encoding, frame.stamp)
-        joints = _at_rest(stamps, q, frame.stamp, rule)
-        if joints is None or result.status != 'ok':
+        joints = None if frame.image is None else _at_rest(stamps, q, frame.stamp, rule)
+        if joints is None:
             continue
-        rested += 1
         if not groups or np.abs(groups[-1][0] - joints).max() > rule.still_rad:
             groups.append([joints, []])
-        groups[-1][1].append(result.points_px)
+            tracker.reset()               # the last station's dots are no prior for this one
+            session = TrackingSession(tracker)
+        if len(groups[-1][1]) >= rule.max_images:
+            continue
+        result, _ = session.process(frame.image, frame.encoding, frame.stamp)
+        tracked += 1
+        if result.status == 'ok':
+            groups[-1][1].append(result.points_px)
     stations, positions = [], []
     for joints, points in groups:
         if len(points) < rule.min_images:
@@ -93,4 +99,4 @@ def bag_stations(bag: Bag, chain, tracker: DotTracker, joint_topic: str, rule: R
         if pose is not None and not pose.failure:
             stations.append(Station(chain.forward(joints), pose.T_camera_target, median))
             positions.append(joints)
-    return stations, positions, frames, rested
+    return stations, positions, frames, tracked

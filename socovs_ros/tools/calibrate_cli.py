@@ -105,11 +105,11 @@ def calibrate_bag(args) -> int:
         if camera is None:
             raise ConfigError('--camera-info: required (the bag has no CameraInfo)')
         rule = RestRule(args.settle_s, args.still_rad)
-        stations, _, frames, rested = bag_stations(bag, chain, DotTracker(target, camera), args.joint_topic,
-                                                   rule)
+        stations, _, frames, tracked = bag_stations(bag, chain, DotTracker(target, camera), args.joint_topic,
+                                                    rule)
     finally:
         bag.close()
-    print(f'{frames} images, {rested} tracked with the arm at rest, {len(stations)} stations')
+    print(f'{frames} images, {tracked} tracked with the arm at rest, {len(stations)} stations')
     if len(stations) < MIN_STATIONS:
         print(f'socovs-calibrate: {len(stations)} stations, at least {MIN_STATIONS} needed: nothing written')
         return 1

@@ -1,10 +1,17 @@
-"""socovs-calibrate: the hand-eye transform of an eye-in-hand camera, offline from a bag or online.
+"""socovs-calibrate: the camera's intrinsics, and the hand-eye transform offline from a bag or online.
+
+    socovs-calibrate camera IMAGES|DIR|GLOB... --pattern circles|chessboard --cols 7 --rows 5 \
+        --spacing 0.02 --out camera.yaml [--model plumb_bob|rational_polynomial|equidistant] [--radial 2]
 
     socovs-calibrate hand-eye --bag BAG --target TARGET.yaml|CASE.yaml --out hand_eye.yaml \\
         [--urdf config/robots/crs_a255.urdf --base-link base_link --tip-link tool0] \\
         [--image-topic /camera/image_raw --joint-topic /joint_states --camera-info CAMERA.yaml]
     socovs-calibrate online --target ... --out hand_eye.yaml [--stations 15] [--ros-args ...]
 
+`camera` finds the grid in each image (vision.camera_calibration: cv2.findCirclesGrid or
+findChessboardCorners), calibrates with cv2.calibrateCamera (cv2.fisheye for equidistant) and writes
+the camera_calibration YAML that drivers load as camera_info_url (the format of ROS's camera_calibration,
+so either tool's file works); it prints the RMS reprojection error of every image used.
 `hand-eye` finds the stations of the bag (the arm at rest, `tools.calibrate_bag`), solves AX = XB
 (`vision.hand_eye`: the five cv2.calibrateHandEye methods, the robust choice, outlier stations dropped,
 the reprojection refinement), prints every station's residual and writes hand_eye.yaml: a ROS 2
@@ -27,7 +34,9 @@ from socovs_ros.core.pose import xyz_rpy_deg_from_transform
 from socovs_ros.core.robot import RobotModel
 from socovs_ros.tools.calibrate_bag import RestRule, bag_stations
 from socovs_ros.tools.cli import OneLineParser
-from socovs_ros.tools.track_sources import Bag
+from socovs_ros.tools.track_sources import Bag, sequence_files
+from socovs_ros.vision.camera_calibration import MODELS as CAMERA_MODELS
+from socovs_ros.vision.camera_calibration import PATTERNS, Grid, calibrate, calibration_yaml
 from socovs_ros.vision.camera_info import load_camera_info
 from socovs_ros.vision.hand_eye import HAND_EYE_METHODS, MIN_STATIONS, calibrate_hand_eye
 from socovs_ros.vision.target import load_target_or_case
@@ -129,6 +138,43 @@ def calibrate_bag(args) -> int:
     return 0
 
 
+def calibrate_camera(args) -> int:
+    """Intrinsics from the grid images; the exit status."""
+    files = [f for spec in args.images for f in sequence_files(spec)]
+    images = []
+    for name in files:
+        image = cv2.imread(name, cv2.IMREAD_GRAYSCALE)
+        if image is None:
+            raise ConfigError(f'{name}: not an image OpenCV can decode')
+        images.append(image)
+    grid = Grid(args.pattern, args.cols, args.rows, args.spacing)
+    result = calibrate(images, grid, args.model, args.radial)
+    for k, error in zip(result.used, result.per_view_px):
+        print(f'{files[k]}: RMS {error:.3f} px')
+    c = result.camera
+    print(f'{len(result.used)} of {len(files)} images; RMS {result.rms_px:.3f} px; fx {c.fx:.2f}, '
+          f'fy {c.fy:.2f}, cx {c.cx:.2f}, cy {c.cy:.2f} px; {c.distortion_model} '
+          f'{[round(d, 5) for d in c.distortion]}')
+    Path(args.out).write_text(calibration_yaml(c, args.camera_name), encoding='utf-8')
+    print(f'wrote {args.out}')
+    return 0
+
+
+def add_camera_parser(commands) -> None:
+    camera = commands.add_parser('camera', help='intrinsics from images of a dot grid or a chessboard')
+    camera.add_argument('images', nargs='+', help='image files, directories or glob patterns')
+    camera.add_argument('--pattern', choices=PATTERNS, required=True,
+                        help='circles: a symmetric grid of dark dots; chessboard: its inner corners')
+    camera.add_argument('--cols', type=int, required=True, help='dots or inner corners per row')
+    camera.add_argument('--rows', type=int, required=True, help='dots or inner corners per column')
+    camera.add_argument('--spacing', type=float, required=True, help='centre or square spacing, m')
+    camera.add_argument('--model', choices=CAMERA_MODELS, default='plumb_bob')
+    camera.add_argument('--radial', type=int, default=2, help='plumb_bob: 2 radial coefficients (k3 = 0, as '
+                        'camera_calibration) or 3')
+    camera.add_argument('--camera-name', default='camera')
+    camera.add_argument('--out', required=True, metavar='camera.yaml')
+
+
 def main(argv=None) -> int:
     parser = OneLineParser(prog='socovs-calibrate',
                            description='Hand-eye calibration of an eye-in-hand camera.')
@@ -136,6 +182,7 @@ def main(argv=None) -> int:
     offline = commands.add_parser('hand-eye', help='from a rosbag2 of joint_states and images')
     offline.add_argument('--bag', required=True, metavar='PATH', help='rosbag2 directory or file')
     add_hand_eye_arguments(offline)
+    add_camera_parser(commands)
     online = commands.add_parser('online', help='move the arm through stations, record, then solve')
     add_hand_eye_arguments(online)
     from socovs_ros.tools.calibrate_online import add_online_arguments, run_online
@@ -146,7 +193,7 @@ def main(argv=None) -> int:
             return run_online(args, ros_args, calibrate_bag)
         if ros_args:
             raise ConfigError(f'unrecognized arguments: {" ".join(ros_args)}')
-        return calibrate_bag(args)
+        return calibrate_camera(args) if args.command == 'camera' else calibrate_bag(args)
     except (ConfigError, OSError, cv2.error) as error:
         print(f'socovs-calibrate: error: {error}', file=sys.stderr)
         return 2

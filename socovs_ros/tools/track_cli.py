@@ -188,9 +188,8 @@ def main(argv=None) -> int:
     parser.add_argument('--camera-info', metavar='CAMERA.yaml',
                         help='ROS camera_calibration YAML (see config/camera_info/); a bag\'s own CameraInfo '
                         'otherwise')
-    parser.add_argument('--target', metavar='TARGET.yaml',
-                        help='dot target: a target file (config/targets/) or a case file (config/cases/); '
-                        f'for a bag directory holding {BAG_TARGET} (socovs-demo\'s), that one by default')
+    parser.add_argument('--target', metavar='TARGET.yaml', help='a target file (config/targets/) or a case '
+                        f'file (config/cases/); default for a bag: the {BAG_TARGET} in its directory')
     parser.add_argument('--hint', metavar='POSE|POINTS', help='x,y,z,roll,pitch,yaw_deg of the target in the '
                         'camera, or u0,v0,u1,v1,... (image points in target order): orders identical dots')
     parser.add_argument('--pose-method', choices=POSE_METHODS, default='auto', help='pose estimation method')

@@ -40,7 +40,7 @@ def test_every_method_and_the_robot_world_formulation_agree_without_noise(setup)
         assert np.allclose(T_base_target, r.T_base_target, atol=1e-6)
 
 
-@pytest.mark.parametrize('seed', range(5))
+@pytest.mark.parametrize('seed', range(10))
 def test_recovers_the_mount_within_1_mm_and_0_2_deg_at_0_3_px_noise(setup, seed):
     r, qs = setup
     rng = np.random.default_rng(seed)

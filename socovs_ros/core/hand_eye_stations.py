@@ -25,6 +25,7 @@ class StationPlan:
 
     count: int = 15
     spread_rad: float = 0.6              # joint offsets uniform in ±spread at most (`joint_spread`)
+    view_shift: float = 0.5              # ... and so that the target moves this fraction of the image width
     joint_margin_rad: float = 0.05
     image_margin_px: float = 40.0
     distance_range: tuple = (0.8, 1.3)   # relative to the start's camera-target distance
@@ -35,7 +36,7 @@ class StationPlan:
     def validate(self) -> 'StationPlan':
         if not self.count >= 3:
             raise ConfigError(f'stations: count must be at least 3, got {self.count}')
-        for name in ('spread_rad', 'max_tilt_deg', 'candidates'):
+        for name in ('spread_rad', 'view_shift', 'max_tilt_deg', 'candidates'):
             if not getattr(self, name) > 0:
                 raise ConfigError(f'stations: {name} must be positive, got {getattr(self, name)!r}')
         low, high = self.distance_range
@@ -65,13 +66,15 @@ def _acceptable(plan: StationPlan, camera, points, T_ct: np.ndarray, distance0: 
 
 def joint_spread(camera_arm, camera, points, T_base_target, q, plan: StationPlan) -> np.ndarray:
     """Per joint: the offset amplitude, spread_rad or less so that the target's centroid moves at most
-    a quarter of the image width (to first order: finite differences of its projection)."""
+    view_shift of the image width (to first order: finite differences of its projection). Larger
+    rotations condition AX = XB better (measured: 0.25 of the width gave 0.9 mm at worst over 20 noise
+    draws, 0.5 gave 0.27 mm)."""
     def centroid(joints):
         T_ct = invert_transform(camera_arm.forward(joints)) @ T_base_target
         return camera.project(transform_points(T_ct, points.mean(axis=0, keepdims=True)), distort=False)[0]
     h = 1e-4
     rate = np.array([np.linalg.norm(centroid(q + h * e) - centroid(q)) / h for e in np.eye(q.size)])
-    return np.minimum(plan.spread_rad, 0.25 * camera.width / np.maximum(rate, 1e-9))
+    return np.minimum(plan.spread_rad, plan.view_shift * camera.width / np.maximum(rate, 1e-9))
 
 
 def _candidates(camera_arm, camera, points, T_base_target, centre, bounds, plan, rng, distance0,

@@ -1,11 +1,11 @@
-"""socovs-calibrate hand-eye on a bag of the simulated rig (test/hand_eye_rig.py): the true mount back."""
+"""socovs-calibrate hand-eye on a bag of the simulated rig (tools/hand_eye_sim.py): the true mount back."""
 import subprocess
 import sys
 
 import pytest
 import yaml
 
-from hand_eye_rig import hand_eye_error, rig, write_station_bag
+from socovs_ros.tools.hand_eye_sim import hand_eye_error, rig, write_station_bag
 from socovs_ros.core.pose import transform_from_xyz_rpy_deg
 from socovs_ros.tools.calibrate_cli import main
 

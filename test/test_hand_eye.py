@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from hand_eye_rig import hand_eye_error, rig
+from socovs_ros.tools.hand_eye_sim import hand_eye_error, rig
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.hand_eye_stations import in_view
 from socovs_ros.vision.hand_eye import (HAND_EYE_METHODS, ROBOT_WORLD_METHODS, OutlierRule, Station,

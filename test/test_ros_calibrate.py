@@ -6,7 +6,7 @@ from pathlib import Path
 
 import yaml
 
-from hand_eye_rig import CASE, TRUE_HAND_EYE, hand_eye_error
+from socovs_ros.tools.hand_eye_sim import CASE, TRUE_HAND_EYE, hand_eye_error
 from socovs_ros.core.pose import transform_from_xyz_rpy_deg, xyz_rpy_deg_from_transform
 from socovs_ros.tools.ros_processes import executable, stop_processes
 
@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def true_mount_case(tmp_path: Path) -> Path:
     """The rig's case with the mock's camera at TRUE_HAND_EYE (the calibration plans with the nominal)."""
-    data = yaml.safe_load((ROOT / CASE).read_text())
+    data = yaml.safe_load(Path(CASE).read_text())
     xyz, rpy = xyz_rpy_deg_from_transform(TRUE_HAND_EYE)
     data['robot']['model'] = str(ROOT / 'config' / 'robots' / 'crs_a255.urdf')
     data['robot']['hand_eye'] = {'xyz': [float(v) for v in xyz], 'rpy_deg': [float(v) for v in rpy]}

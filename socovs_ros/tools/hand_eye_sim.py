@@ -1,6 +1,15 @@
-"""A simulated eye-in-hand rig for the hand-eye tests: the A255 of a255_exp3_rot60 carrying the camera
-at a known, off-nominal hand-eye, the case's target fixed in the base; stations from the planner."""
+"""A simulated eye-in-hand rig: the A255 of a255_exp3_rot60 carrying the camera at a known, off-nominal
+hand-eye, the case's target fixed in the base; stations from the planner. The hand-eye tests use it,
+and it measures the table of docs/real_robot.md:
+
+    python -m socovs_ros.tools.hand_eye_sim [--draws 20] [--noise-px 0.3] [--stations 15]
+
+prints the hand-eye error (median and worst over the noise draws) of the refined calibration, of the
+linear methods alone and of cv2's AX = YB (Shah).
+"""
+import argparse
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -8,14 +17,15 @@ from socovs_ros.core.hand_eye_stations import StationPlan, plan_stations
 from socovs_ros.core.pose import invert_transform, theta_u, transform_from_xyz_rpy_deg, transform_points
 from socovs_ros.core.robot import RobotModel
 from socovs_ros.core.scenario import load_scenario
-from socovs_ros.vision.hand_eye import Station
+from socovs_ros.vision.hand_eye import Station, calibrate_hand_eye, solve_ax_yb
 from socovs_ros.vision.pose_estimation import estimate_pose
 from socovs_ros.vision.renderer import RenderOptions, render_target
 from socovs_ros.vision.target import target_from_mapping
 from socovs_ros.vision.tracker import DotTracker
 
-CASE = 'config/cases/a255_exp3_rot60.yaml'
-URDF = 'config/robots/crs_a255.urdf'
+ROOT = Path(__file__).resolve().parents[2]
+CASE = str(ROOT / 'config' / 'cases' / 'a255_exp3_rot60.yaml')
+URDF = str(ROOT / 'config' / 'robots' / 'crs_a255.urdf')
 #: the true mount: 3 mm, 4 mm, 2 mm and about 1 degree off the nominal one (50 mm along tool0's z)
 TRUE_HAND_EYE = transform_from_xyz_rpy_deg([0.003, -0.004, 0.052], [1.0, -0.8, 1.2])
 
@@ -131,3 +141,36 @@ def write_station_bag(path, r: Rig, stations, images_per_station: int = 4, rate_
                 roi=types['sensor_msgs/msg/RegionOfInterest'](x_offset=0, y_offset=0, height=0, width=0,
                                                               do_rectify=False))
             writer.write(c_ci, int(ts * 1e9), store.serialize_cdr(info, info.__msgtype__))
+
+
+def noise_table(draws: int, noise_px: float, stations: int) -> list:
+    """[(what, (n, 2) errors mm, deg)] over `draws` noise draws (seeds 0..draws-1)."""
+    r = rig()
+    qs = r.plan(count=stations, image_margin_px=80.0)
+    rows = {'refined on the reprojection error': [], 'linear methods alone (robust choice)': [],
+            "cv2's AX = YB (Shah)": []}
+    for seed in range(draws):
+        rng = np.random.default_rng(seed)
+        st = [r.noisy_station(q, rng, noise_px) for q in qs]
+        refined = calibrate_hand_eye(st, K=r.camera.matrix, target_points=r.target.points)
+        results = (refined.T_tool_camera, calibrate_hand_eye(st).T_tool_camera, solve_ax_yb(st)[0])
+        for errors, X in zip(rows.values(), results):
+            errors.append(hand_eye_error(X, r.X_true))
+    return [(name, np.array(errors)) for name, errors in rows.items()]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description='Hand-eye calibration of the simulated A255 rig.')
+    parser.add_argument('--draws', type=int, default=20)
+    parser.add_argument('--noise-px', type=float, default=0.3)
+    parser.add_argument('--stations', type=int, default=15)
+    args = parser.parse_args(argv)
+    print(f'{args.stations} stations, {args.noise_px} px noise, {args.draws} draws')
+    for name, e in noise_table(args.draws, args.noise_px, args.stations):
+        print(f'{name}: median {np.median(e[:, 0]):.2f} mm, {np.median(e[:, 1]):.3f} deg; '
+              f'worst {e[:, 0].max():.2f} mm, {e[:, 1].max():.3f} deg')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -216,7 +216,7 @@ def test_the_opt_in_debug_image_shows_the_found_dots(tracker):
     from rclpy.qos import qos_profile_sensor_data
     plain = tracker()
     assert plain.probe.count_publishers('feature_tracker/debug_image') == 0     # off by default
-    h = tracker(extra=[Parameter('debug_image', value=True)])
+    h = tracker(extra=[Parameter('debug_image', value=True), Parameter('debug_image_rate', value=0.1)])
     images = []
     h.probe.create_subscription(Image, 'feature_tracker/debug_image', images.append, qos_profile_sensor_data)
     assert spin_until(h, lambda: h.node.debug_pub.get_subscription_count() > 0)
@@ -230,3 +230,7 @@ def test_the_opt_in_debug_image_shows_the_found_dots(tracker):
     green = (pixels[..., 1] > 150) & (pixels[..., 0] < 60) & (pixels[..., 2] < 60)
     red = (pixels[..., 2] > 150) & (pixels[..., 0] < 60) & (pixels[..., 1] < 60)
     assert green.sum() > 4 * 20 and red.sum() > 20
+    for _ in range(2):                               # at most debug_image_rate (0.1 Hz) per second
+        h.send(T_target_camera=SCENARIO.initial_pose)
+    spin_until(h, lambda: len(images) > 1, timeout=0.5)
+    assert len(images) == 1 and len(h.features) == 3

@@ -78,7 +78,8 @@ def test_demo_converges_and_writes_figures_and_summaries(tmp_path):
 def check_bag(path: Path, summary: dict):
     """The rosbag2 read back: topics, types, counts, and the run's end (arm at the goal, zero twist)."""
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    assert {p.name for p in path.iterdir()} == {'metadata.yaml', f'{path.name}.mcap'}
+    # the bag, and the target the run used (socovs-track --bag reads it)
+    assert {p.name for p in path.iterdir()} == {'metadata.yaml', f'{path.name}.mcap', 'target.yaml'}
     assert (path / f'{path.name}.mcap').read_bytes()[:8] == b'\x89MCAP0\r\n'   # the MCAP magic
     with Reader(path) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}

@@ -17,9 +17,9 @@ Both statuses are named `feature_tracker: tracking` (the `node: task` convention
 diagnostic_aggregator) with hardware_id the camera's frame_id (from its CameraInfo).
 
 `~/debug_image` (sensor_msgs/Image bgr8, sensor-data QoS, the image's header), opt-in with
-`debug_image: true`, drawn only while something subscribes: the frame with each found dot circled and
-numbered, the model reprojected from the pose and the status with its reason (vision.debug_view); view
-it in rqt_image_view or Foxglove.
+`debug_image: true`, drawn only while something subscribes and at most `debug_image_rate` per
+second: the frame with each found dot circled and numbered, the model reprojected from the pose and
+the status with its reason (vision.debug_view); view it in rqt_image_view or Foxglove.
 
 Reacquisition (`vision.session.TrackingSession`): the dots are ordered by a prior only while it is
 recent (`prior_timeout`): the `initial_pose_hint` for that long after start-up, the last good pose for
@@ -63,6 +63,7 @@ SPECS = (
          read_only=True),
     Spec('debug_image', False, 'publish ~/debug_image (the frame with what the tracker found; drawn only '
          'while subscribed)', read_only=True),
+    Spec('debug_image_rate', 5.0, 'at most this many ~/debug_image per second (Hz)', (0.1, 1000.0)),
     Spec('max_image_age', 0.5, 'images older than this (s, by header stamp) are dropped', (0.001, 60.0)),
     Spec('prior_timeout', 2.0, 'the initial_pose_hint (after start-up) and the last good pose (after it was '
          'measured) order the dots only this long (s); later the dots are detected from scratch',
@@ -89,6 +90,7 @@ class FeatureTrackerNode(Node):
         self.hardware_id = ''              # the camera's frame_id, from its CameraInfo
         self.debug_pub = self.create_publisher(Image, '~/debug_image', qos_profile_sensor_data) \
             if fixed['debug_image'] else None
+        self.last_debug = -math.inf
         self.features_pub = self.create_publisher(PolygonStamped, '~/features', OUTPUT_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, '~/target_pose', OUTPUT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', RECORD_QOS)
@@ -157,7 +159,10 @@ class FeatureTrackerNode(Node):
                   'prior': prior}
         self._publish_status(ok, result.reason if ok else f'{result.status}: {result.reason}', stamp, now,
                              values)
-        if self.debug_pub is not None and self.debug_pub.get_subscription_count() > 0:
+        period = 1.0 / self.params.values['debug_image_rate']
+        if self.debug_pub is not None and now - self.last_debug >= period and \
+                self.debug_pub.get_subscription_count() > 0:
+            self.last_debug = now
             self.debug_pub.publish(image_to_msg(debug_image(image, result, self.tracker), msg.header, 'bgr8'))
 
     def _publish_status(self, ok: bool, reason: str, stamp: float, now: float, values: dict) -> None:

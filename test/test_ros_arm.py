@@ -30,8 +30,9 @@ CASES = Path(__file__).resolve().parents[1] / 'config' / 'cases'
 
 
 def urdf_limits(path: str, names) -> tuple:
-    """(lower, upper, velocity) of the named joints, read from the URDF's <limit> tags."""
-    joints = {j.get('name'): j.find('limit') for j in ET.parse(path).getroot().iter('joint')}
+    """(lower, upper, velocity) of the named joints, read from the URDF's <limit> tags (the robot's own
+    <joint> elements, not those of its <ros2_control> section)."""
+    joints = {j.get('name'): j.find('limit') for j in ET.parse(path).getroot().findall('joint')}
     limits = np.array([[float(joints[n].get(k)) for k in ('lower', 'upper', 'velocity')] for n in names])
     return limits[:, 0], limits[:, 1], limits[:, 2]
 

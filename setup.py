@@ -19,6 +19,7 @@ setup(
         ('share/' + package_name + '/config/camera_info', glob('config/camera_info/*.yaml')),
         ('share/' + package_name + '/config/sweeps', glob('config/sweeps/*.yaml')),
         ('share/' + package_name + '/config/robots', glob('config/robots/*.urdf')),
+        ('share/' + package_name + '/config/ros2_control', glob('config/ros2_control/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.py')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'clarabel', 'opencv-python-headless', 'rosbags',
@@ -43,6 +44,7 @@ setup(
             'socovs-sweep = socovs_ros.tools.sweep_cli:main',
             'socovs-keystore = socovs_ros.tools.keystore_cli:main',
             'socovs-calibrate = socovs_ros.tools.calibrate_cli:main',
+            'socovs-target = socovs_ros.tools.target_cli:main',
         ],
     },
 )

@@ -3,7 +3,10 @@
     socovs-track IMAGE --camera-info config/camera_info/firefly_mv.yaml \\
         --target config/targets/crs_a255_dots.yaml [--hint POSE|POINTS] [--json OUT] [--debug-image OUT.png]
     socovs-track --sequence DIR|GLOB --camera-info CAMERA.yaml --target TARGET.yaml --out DIR [--hint ...]
-    socovs-track --bag PATH --topic /camera/image_raw --target TARGET.yaml --out DIR [--camera-info ...]
+    socovs-track --bag PATH --topic /camera/image_raw [--target TARGET.yaml] --out DIR [--camera-info ...]
+
+`--target` is a target file or a case file (its target_points and target: mapping); a bag directory
+holding target.yaml (socovs-demo writes the target it used there) needs none.
 
 `--hint` orders dots of identical sizes at the first frame: the pose of the target in the camera,
 `x,y,z,roll,pitch,yaw_deg` (m, degrees), or the image points `u0,v0,u1,v1,...` (distorted pixels, in
@@ -31,11 +34,12 @@ import numpy as np
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, xyz_rpy_deg_from_transform
 from socovs_ros.tools.cli import OneLineParser
-from socovs_ros.tools.track_sources import Bag, Frame, read_image, sequence_files, sequence_frames
+from socovs_ros.tools.track_sources import BAG_TARGET, Bag, Frame, read_image, sequence_files, sequence_frames
 from socovs_ros.vision.camera_info import load_camera_info
+from socovs_ros.vision.debug_view import debug_image
 from socovs_ros.vision.pose_estimation import POSE_METHODS, estimate_pose, undistort_pixels
 from socovs_ros.vision.session import TrackingSession
-from socovs_ros.vision.target import load_target
+from socovs_ros.vision.target import load_target_or_case
 from socovs_ros.vision.tracker import DotTracker, TrackResult
 
 CONTACT_SHEET_FRAMES = 48
@@ -90,28 +94,6 @@ def describe(record: dict) -> str:
                      + ', '.join(f'{z:.4f}' for z in record['depths_m']) + ' m')
     lines.append(f'  {record["time_ms"]:.2f} ms')
     return '\n'.join(lines)
-
-
-def debug_image(image: np.ndarray, result: TrackResult, tracker: DotTracker) -> np.ndarray:
-    """The image with each found dot circled and numbered, and the model reprojected from the pose (+)."""
-    if image.dtype != np.uint8:
-        image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX, cv2.CV_8U)
-    if image.ndim == 3 and image.shape[2] == 2:      # yuv422: its luma
-        image = np.ascontiguousarray(image[..., 1])
-    canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else \
-        np.ascontiguousarray(image[..., :3])
-    for i, (u, v) in enumerate(result.image_points_px):
-        if not result.lost[i]:
-            centre = (int(round(u)), int(round(v)))
-            cv2.circle(canvas, centre, 6, (0, 200, 0), 1, cv2.LINE_AA)
-            cv2.putText(canvas, str(i), (centre[0] + 8, centre[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                        (0, 200, 0), 1, cv2.LINE_AA)
-    if result.pose is not None:
-        for u, v in tracker.project(result.pose.T_camera_target):
-            cv2.drawMarker(canvas, (int(round(u)), int(round(v))), (0, 0, 255), cv2.MARKER_CROSS, 10, 1)
-    cv2.putText(canvas, result.status + (f': {result.reason}' if result.reason else ''), (5, 15),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 255), 1, cv2.LINE_AA)
-    return canvas
 
 
 def parse_hint(text: str, target, camera) -> np.ndarray:
@@ -204,6 +186,15 @@ def contact_sheet(frames: list) -> np.ndarray:
     return np.vstack([np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)])
 
 
+def _target_path(args) -> str:
+    """--target, or the bag directory's own target file."""
+    if args.target:
+        return args.target
+    if args.bag and (Path(args.bag) / BAG_TARGET).is_file():
+        return str(Path(args.bag) / BAG_TARGET)
+    raise ConfigError('--target: required' + (f' (the bag holds no {BAG_TARGET})' if args.bag else ''))
+
+
 def main(argv=None) -> int:
     parser = OneLineParser(prog='socovs-track', description='Find a dot target in an image, a sequence or a '
                            'rosbag2; print the dots and the pose.')
@@ -218,8 +209,8 @@ def main(argv=None) -> int:
     parser.add_argument('--camera-info', metavar='CAMERA.yaml',
                         help='ROS camera_calibration YAML (see config/camera_info/); a bag\'s own CameraInfo '
                         'otherwise')
-    parser.add_argument('--target', required=True, metavar='TARGET.yaml',
-                        help='dot target (see config/targets/)')
+    parser.add_argument('--target', metavar='TARGET.yaml', help='a target file (config/targets/) or a case '
+                        f'file (config/cases/); default for a bag: the {BAG_TARGET} in its directory')
     parser.add_argument('--hint', metavar='POSE|POINTS', help='x,y,z,roll,pitch,yaw_deg of the target in the '
                         'camera, or u0,v0,u1,v1,... (image points in target order): orders identical dots')
     parser.add_argument('--pose-method', choices=POSE_METHODS, default='auto', help='pose estimation method')
@@ -236,7 +227,7 @@ def main(argv=None) -> int:
                               f'{": " + ", ".join(sources) if sources else ""}')
         if not args.image and not args.out:
             raise ConfigError(f'{sources[0]}: needs --out DIR')
-        target = load_target(args.target)
+        target = load_target_or_case(_target_path(args))
         bag = Bag(args.bag, args.topic) if args.bag else None
         camera = load_camera_info(args.camera_info) if args.camera_info else (bag.camera() if bag else None)
         if camera is None:

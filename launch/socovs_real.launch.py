@@ -60,8 +60,9 @@ def nodes(context):
     camera = [('camera/image_raw', arg['image_topic']), ('camera/camera_info', arg['camera_info_topic'])]
     controller = {**node_parameters(files, 'visual_servo_controller', ns), **common,
                   'start_enabled': _true(context, 'start_enabled')}
-    watchdog = {**node_parameters(files, 'command_watchdog', ns), **sim_time, 'space': 'joint',
-                'joint_controller': controller.get('joint_controller', 'forward_velocity_controller')}
+    # the params file wires the chain: the controller's joint_controller (visual_servo_controller) is the
+    # watchdog's joint_input, the watchdog's joint_controller the arm's forward_velocity_controller
+    watchdog = {**node_parameters(files, 'command_watchdog', ns), **sim_time, 'space': 'joint'}
     tracker = {**node_parameters(files, 'feature_tracker', ns), **common,
                'debug_image': _true(context, 'debug_image')}
     launched = [
@@ -71,9 +72,7 @@ def nodes(context):
         Node(package='socovs_ros', executable='feature_tracker', name='feature_tracker', namespace=ns,
              parameters=[tracker], remappings=camera, output='screen'),
         Node(package='socovs_ros', executable='visual_servo_controller', name='visual_servo_controller',
-             namespace=ns, parameters=[controller], output='screen',
-             remappings=camera[1:] + [(f'{watchdog["joint_controller"]}/commands',
-                                       'visual_servo_controller/commands')]),
+             namespace=ns, parameters=[controller], output='screen', remappings=camera[1:]),
         Node(package='socovs_ros', executable='command_watchdog', name='command_watchdog', namespace=ns,
              parameters=[watchdog], output='screen'),
     ]

@@ -99,10 +99,10 @@ def test_the_chain_of_nodes_with_the_watchdog_between_controller_and_arm(launch_
     assert {'robot_state_publisher', 'ros2_control_node', 'spawner'} <= set(nodes)
     # the controller's joint velocities go to the watchdog's input, not to the arm's controller
     controller, watchdog = nodes['visual_servo_controller'], nodes['command_watchdog']
-    assert ('forward_velocity_controller/commands', 'visual_servo_controller/commands') in \
-        controller['remappings']
+    assert f"{controller['parameters'][0]['joint_controller']}/commands" == \
+        watchdog['parameters'][0]['joint_input'] == 'visual_servo_controller/commands'
     assert watchdog['parameters'][0]['space'] == 'joint'
-    assert watchdog['parameters'][0]['joint_controller'] == 'forward_velocity_controller'
+    assert watchdog['parameters'][0]['joint_controller'] == 'forward_velocity_controller'   # the arm
     assert ('camera/image_raw', '/camera/image_raw') in nodes['feature_tracker']['remappings']
     assert nodes['spawner']['arguments'][:2] == ['joint_state_broadcaster', 'forward_velocity_controller']
 

@@ -125,6 +125,8 @@ def test_a_stalled_controller_stops_the_arm_within_the_timeout_and_the_loop_reco
     servoing(run)
     rec = run.recorder
     rec.spin(1.0)
+    assert rec.spin_until(lambda: np.any(rec.joint_commands[-1][1]), 10.0), \
+        (rec.statuses[-1], rec.watchdog_statuses[-1])       # the arm moves (once in ~4 runs not yet here)
     controller = run.processes.processes[CONTROLLER]
     os.kill(controller.pid, signal.SIGSTOP)             # a process that hangs: alive, silent
     stalled = time.time()
@@ -135,7 +137,8 @@ def test_a_stalled_controller_stops_the_arm_within_the_timeout_and_the_loop_reco
     resumed = time.time()
     commands = [(t, v) for t, v in rec.joint_commands if t < resumed]
     moving = [t for t, v in commands if np.any(v)]
-    assert moving, (len(commands), run.processes.log_tail('command_watchdog', 10))
+    assert moving, (len(commands), run.processes.log_tail('command_watchdog', 10), rec.statuses[-1],
+                    rec.watchdog_statuses[-1])
     last_moving = moving[-1]
     first_zero = min(t for t, v in commands if t > last_moving)
     print(f'\nstalled: the first zero came {1e3 * (first_zero - last_moving):.0f} ms after the last moving '

@@ -1,5 +1,8 @@
 """End-to-end latency, frame drops and memory of the ROS 2 loop (`python -m bench.run_all bench.bench_ros`).
 
+Size: one benchmark (the loop's latency, drops and memory, with and without the watchdog) and its
+report.
+
 The loop of socovs-demo (four processes on a private domain, experiment 3 of the paper: the Firefly
 MV's 640x480 images of the 4-dot target) servos with SOCO and never stops: the convergence thresholds are
 set unreachably small and the mock renders image noise (σ 2 grey levels), so every tick solves.
@@ -115,6 +118,35 @@ def raw_cost_ms(frames: int = 300, period_s: float = 0.0) -> np.ndarray:
     return np.array(costs)
 
 
+def _measure(processes, recorder, seconds: float):
+    """Start the loop, enable it, warm up, record for `seconds` (memory sampled); (start, end, poses
+    before, statuses before, memory), the nodes stopped."""
+    memory = {name: [] for name in processes.nodes}
+    try:
+        processes.start()
+        if not recorder.spin_until(recorder.ready, 30.0):
+            raise RuntimeError(f'the loop did not start (logs in {processes.log_dir})')
+        recorder.enable(True)
+        recorder.spin(WARM_UP_S)
+        start = time.time()
+        poses_before, statuses_before = len(recorder.poses), len(recorder.statuses)
+        next_sample = time.monotonic()
+        while time.time() - start < seconds:
+            if time.monotonic() >= next_sample:
+                next_sample += MEMORY_PERIOD_S
+                for name, process in processes.processes.items():
+                    memory[name].append((time.time() - start, rss_mb(process.pid)))
+            recorder.spin(0.1)
+            if processes.dead():
+                raise RuntimeError(f'a node died: {processes.dead()} (logs in {processes.log_dir})')
+        end = time.time()
+        recorder.spin(0.5)
+    finally:
+        processes.stop()
+        recorder.close()
+    return start, end, poses_before, statuses_before, memory
+
+
 def ros_run(fps: float, seconds: float, tick_on_features: bool = True, watchdog: bool = True) -> dict:
     """Run the loop at `fps` (camera and controller) for `seconds`; latency, drops and memory.
 
@@ -140,29 +172,7 @@ def ros_run(fps: float, seconds: float, tick_on_features: bool = True, watchdog:
 
     recorder.node.create_subscription(DiagnosticStatus, 'feature_tracker/status', on_tracker_status,
                                       RECORD_QOS)
-    memory = {name: [] for name in processes.nodes}
-    try:
-        processes.start()
-        if not recorder.spin_until(recorder.ready, 30.0):
-            raise RuntimeError(f'the loop did not start (logs in {processes.log_dir})')
-        recorder.enable(True)
-        recorder.spin(WARM_UP_S)
-        start = time.time()
-        poses_before, statuses_before = len(recorder.poses), len(recorder.statuses)
-        next_sample = time.monotonic()
-        while time.time() - start < seconds:
-            if time.monotonic() >= next_sample:
-                next_sample += MEMORY_PERIOD_S
-                for name, process in processes.processes.items():
-                    memory[name].append((time.time() - start, rss_mb(process.pid)))
-            recorder.spin(0.1)
-            if processes.dead():
-                raise RuntimeError(f'a node died: {processes.dead()} (logs in {processes.log_dir})')
-        end = time.time()
-        recorder.spin(0.5)
-    finally:
-        processes.stop()
-        recorder.close()
+    start, end, poses_before, statuses_before, memory = _measure(processes, recorder, seconds)
     answers = first_answers(recorder.statuses[statuses_before:])
     answered = {k: (float(v['features_received']), float(v['command_published'])) for k, v in answers.items()}
     images = window_images(recorder.poses[poses_before:], start, end)
@@ -322,6 +332,18 @@ def watchdog_comparison(seconds: float) -> tuple:
     return lines, [(f'command_watchdog adds <= {target:g} ms at p50', added <= target)]
 
 
+def _memory_lines(memory: dict, checks: list) -> list:
+    """The memory table of the long run; a flat-memory check per node appended to `checks`."""
+    lines = ['', f'Memory (VmRSS, MB) over the {LONG_RUN_S:g} s run at 30 Hz: median of the first vs the '
+             'last third of the samples after 10 s (5 s apart):', '', '| node | first | last | growth |',
+             '|---|---|---|---|']
+    for name, samples in memory.items():
+        first, last = memory_growth(samples)
+        checks.append((f'memory of {name} flat', last - first <= max(5.0, 0.05 * first)))
+        lines.append(f'| {name} | {first:.1f} | {last:.1f} | {last - first:+.1f} |')
+    return lines
+
+
 def run():
     raw = raw_cost_ms()
     raw_p50 = float(np.percentile(raw, 50))
@@ -375,14 +397,7 @@ def run():
             cells = ' | '.join(f'{np.percentile(v, 50):.2f} / {np.percentile(v, 90):.2f}'
                                for v in r['stages_ms'].values())
             lines.append(f'| {r["fps"]:g} Hz | {cells} |')
-    lines += ['', f'Memory (VmRSS, MB) over the {LONG_RUN_S:g} s run at 30 Hz: median of the first vs the '
-              'last third of the samples after 10 s (5 s apart):', '', '| node | first | last | growth |',
-              '|---|---|---|---|']
-    for name, samples in runs[0]['memory'].items():
-        first, last = memory_growth(samples)
-        checks.append((f'memory of {name} flat', last - first <= max(5.0, 0.05 * first)))
-        lines.append(f'| {name} | {first:.1f} | {last:.1f} | {last - first:+.1f} |')
-    lines += watchdog_lines + ['', 'Targets:', '']
+    lines += _memory_lines(runs[0]['memory'], checks) + watchdog_lines + ['', 'Targets:', '']
     lines += [f'- {"met" if good else "NOT met"}: {what}' for what, good in checks]
     lines += ['', 'The timer row (controller at rate_hz, camera at the same rate) adds the wait for the next '
               'tick: up to one period.', '']

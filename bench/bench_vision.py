@@ -230,10 +230,15 @@ def run():
     lines.append(f'Target: cluttered ≤ {CLUTTER_RATIO_TARGET}x clean, full detection and tracking, no '
                  f'failure: {"met" if clutter_ok else "NOT met"}.')
     ok &= clutter_ok
-    lines += ['',
-              'Centre error against the projected dot centres (RMS px, no noise); raw centroid = the '
-              'ellipse centre:', '',
-              '| distance m | tilt ° | raw centroid | bias removed | views |', '|---|---|---|---|---|']
+    return '\n'.join(lines + _accuracy_lines()) + '\n', ok
+
+
+def _accuracy_lines() -> list:
+    """The centre-bias and pose-accuracy tables."""
+    lines = ['',
+             'Centre error against the projected dot centres (RMS px, no noise); raw centroid = the '
+             'ellipse centre:', '',
+             '| distance m | tilt ° | raw centroid | bias removed | views |', '|---|---|---|---|---|']
     for distance, tilt, raw, corrected, views in bias_table():
         lines.append(f'| {distance:.2f} | {tilt} | {raw:.4f} | {corrected:.4f} | {views} |')
     lines += ['', 'Pose from the tracked points (the paper\'s target scaled with the distance, tilt up to '
@@ -242,7 +247,7 @@ def run():
               'frames |', '|---|---|---|---|---|']
     for distance, centre, position, rotation, frames in pose_table():
         lines.append(f'| {distance:.1f} | {centre:.4f} | {position:.4f} | {rotation:.4f} | {frames} |')
-    return '\n'.join(lines) + '\n', ok
+    return lines
 
 
 if __name__ == '__main__':

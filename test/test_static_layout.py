@@ -28,6 +28,26 @@ def test_pure_layers_do_not_import_ros(layer, forbidden):
     assert {k: v for k, v in offenders.items() if v} == {}
 
 
+SOURCES = [p for folder in ('socovs_ros', 'bench', 'launch') for p in sorted((ROOT / folder).rglob('*.py'))]
+#: A module longer than this says why at its top, in a docstring line starting 'Size:'.
+MODULE_LINES = 400
+
+
+def test_no_function_over_60_lines():
+    long = [f'{p.relative_to(ROOT)}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1} lines)'
+            for p in SOURCES for node in ast.walk(ast.parse(p.read_text()))
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and node.end_lineno - node.lineno >= 60]
+    assert long == []
+
+
+def test_a_long_module_says_why_at_its_top():
+    unexplained = [str(p.relative_to(ROOT)) for p in SOURCES
+                   if len(p.read_text().splitlines()) > MODULE_LINES
+                   and 'Size:' not in (ast.get_docstring(ast.parse(p.read_text())) or '')]
+    assert unexplained == []
+
+
 def test_flake8_clean():
     result = subprocess.run([sys.executable, '-m', 'flake8', 'socovs_ros', 'test', 'bench', 'launch'],
                             cwd=ROOT, capture_output=True, text=True)

@@ -1,5 +1,8 @@
 """The SOCO cone program of every variant (eqs. 3.16-3.23), built from one table of row functions.
 
+Size: the one builder of every variant: one row function per equation, kept together so that each
+equation is written once and the sparsity pattern is derived from all of them.
+
 One tick solves, for x (the twist is v = T x) and the epigraph scalars τ_c, τ_s, with d = Δt T x:
 
     min  α τ_c + τ_s                                  (3.16)  `objective`

@@ -1,5 +1,8 @@
 """Scenario files: camera, target, desired and initial poses, noise, bounds and controller of one servo task.
 
+Size: one file format, read field by field with a one-line error each; splitting it would split
+the format's documentation.
+
 `load_scenario(path, overrides)` reads the YAML format documented in docs/reproduction.md (and the
 `robot:` section in docs/joint_space.md) and raises ConfigError with one line naming the field for
 anything malformed. Poses are 4x4 `T_target_camera` (camera optical frame in the target frame);

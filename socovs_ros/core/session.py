@@ -1,5 +1,8 @@
 """ServoSession: the servo loop of one arm without ROS, for the controller node and the simulator alike.
 
+Size: one state (the loop of one arm) behind one set of events; its rules live in the modules it
+calls (goals, settings, plausibility, clock, supervisor).
+
 MoveIt Servo's split is the model: this is the Servo library, the node only converts messages,
 parameters and clocks into these calls. The session owns the settings (core.settings), the controller
 and its IBVS fallback, goal arbitration (core.goals), the plausibility gates of the measurements and

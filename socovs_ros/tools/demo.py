@@ -65,13 +65,8 @@ def write_bag_target(bag: Path, scenario) -> None:
                                               '(socovs-track --bag reads it from here).'), encoding='utf-8')
 
 
-def main(argv=None) -> int:
-    from socovs_ros.core.errors import ConfigError
-    from socovs_ros.core.metrics import trajectory_metrics
-    from socovs_ros.core.scenario import load_scenario
+def _parser():
     from socovs_ros.core.servo import METHODS
-    from socovs_ros.nodes.runtime import config_dir, resolve_case
-
     parser = OneLineParser(prog='socovs-demo',
                            description='Servo the mock robot through ROS 2 to convergence.')
     parser.add_argument('--case', default='a255_exp3_rot60',
@@ -86,7 +81,15 @@ def main(argv=None) -> int:
     parser.add_argument('--no-bag', action='store_true', help='do not write the run as a rosbag2 (MCAP)')
     parser.add_argument('--keystore', type=Path, help='SROS2 keystore: run with security enforced')
     parser.add_argument('--enclave', default='/socovs/operator', help="the recorder's enclave (--keystore)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    from socovs_ros.core.errors import ConfigError
+    from socovs_ros.core.scenario import load_scenario
+    from socovs_ros.nodes.runtime import config_dir, resolve_case
+
+    args = _parser().parse_args(argv)
     try:
         path = resolve_case(args.case)
         scenario = load_scenario(path)
@@ -101,7 +104,6 @@ def main(argv=None) -> int:
         signal.signal(sig, _interrupt)
     out_dir, stem = Path(args.out), f'{scenario.name}_{args.method}_ros'
     parameters = loop_parameters(path, scenario, args.method, extra)
-    space = parameters[CONTROLLER].get('space', 'camera')
     processes = NodeProcesses(params_file, parameters, log_dir=out_dir / f'{stem}_logs',
                               keystore=args.keystore)
     problem = _security_problem(args.keystore, args.enclave, processes)
@@ -112,8 +114,19 @@ def main(argv=None) -> int:
     print(f'socovs-demo: {scenario.name} with {args.method} on ROS_DOMAIN_ID {processes.domain_id} '
           f'(node logs in {processes.log_dir}){" with security enforced" if args.keystore else ""}',
           file=sys.stderr)
-    wall_start = time.monotonic()
-    recorder = None
+    space = parameters[CONTROLLER].get('space', 'camera')
+    try:
+        outcome = _run(args, scenario, processes, out_dir, stem, extra, space)
+    except KeyboardInterrupt:
+        print('socovs-demo: interrupted; stopping the nodes', file=sys.stderr)
+        return 130
+    return outcome if isinstance(outcome, int) else _print_outcome(*outcome, space)
+
+
+def _run(args, scenario, processes: NodeProcesses, out_dir: Path, stem: str, extra: dict, space: str):
+    """Run the loop with the recorder: (status, reason, servo_s, summary, written), or 1 without data."""
+    from socovs_ros.core.metrics import trajectory_metrics
+    wall_start, recorder = time.monotonic(), None
     bag = None if args.no_bag else out_dir / f'{stem}_bag'
     try:
         recorder = LoopRecorder(processes.domain_id, bag=bag, enclave=args.enclave if args.keystore else None)
@@ -135,29 +148,31 @@ def main(argv=None) -> int:
                    **trajectory_metrics(trajectory)}
         arm = scenario.robot if recorder.joint_states else None
         if arm is not None:
-            summary.update({'space': space,
-                            **joint_summary(recorder, arm.model, recorder.enabled_at)})
+            summary.update({'space': space, **joint_summary(recorder, arm.model, recorder.enabled_at)})
         if recorder.bag is not None:
             recorder.close()                  # the bag is complete once the recorder is closed
             summary['bag_messages'] = sum(recorder.bag.counts.values())
             write_bag_target(bag, scenario)
-        written = write_summary(out_dir, stem, summary)
-        from socovs_ros.tools.plots import JointRecord, plot_trajectory
-        joints = None
-        if arm is not None:
-            times = sample_times(recorder, recorder.enabled_at)
-            joints = JointRecord(*executed_joints(recorder, arm.model, times), arm.model,
-                                 scenario.controller.joint_limit_margin)
-        written += plot_trajectory(trajectory, out_dir, f'{scenario.name} {args.method} ros', joints)
-    except KeyboardInterrupt:
-        print('socovs-demo: interrupted; stopping the nodes', file=sys.stderr)
-        return 130
+        written = write_summary(out_dir, stem, summary) + _plots(recorder, scenario, arm, trajectory, out_dir,
+                                                                 args.method)
     finally:
         processes.stop()
         if recorder is not None:
             recorder.close()
-    if bag is not None:
-        written.append(bag)
+    return status, reason, servo_s, summary, written + ([bag] if bag is not None else [])
+
+
+def _plots(recorder, scenario, arm, trajectory, out_dir: Path, method: str) -> list:
+    from socovs_ros.tools.plots import JointRecord, plot_trajectory
+    joints = None
+    if arm is not None:
+        times = sample_times(recorder, recorder.enabled_at)
+        joints = JointRecord(*executed_joints(recorder, arm.model, times), arm.model,
+                             scenario.controller.joint_limit_margin)
+    return plot_trajectory(trajectory, out_dir, f'{scenario.name} {method} ros', joints)
+
+
+def _print_outcome(status: str, reason: str, servo_s: float, summary: dict, written: list, space: str) -> int:
     print(f'socovs-demo: {status}: {reason}; final feature error {summary["final_feature_error_px"]:.3f} px, '
           f'camera retreat {summary["max_retreat_m"]:.3f} m, {servo_s:.1f} s of servoing')
     if 'min_joint_margin' in summary:

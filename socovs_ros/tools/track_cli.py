@@ -195,7 +195,7 @@ def _target_path(args) -> str:
     raise ConfigError('--target: required' + (f' (the bag holds no {BAG_TARGET})' if args.bag else ''))
 
 
-def main(argv=None) -> int:
+def _parser():
     parser = OneLineParser(prog='socovs-track', description='Find a dot target in an image, a sequence or a '
                            'rosbag2; print the dots and the pose.')
     parser.add_argument('image', nargs='?', help='image file (8-bit grey or colour, or 16-bit grey)')
@@ -217,7 +217,11 @@ def main(argv=None) -> int:
     parser.add_argument('--json', metavar='OUT', help='one image: write the result as JSON')
     parser.add_argument('--debug-image', metavar='OUT.png',
                         help='one image: write the image with what was found drawn on it')
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
     bag = None
     sources = [name for name, given in (('IMAGE', args.image), ('--sequence', args.sequence),
                                         ('--bag', args.bag)) if given]

@@ -223,6 +223,24 @@ def _dot_coverage(conic: np.ndarray, x0: int, y0: int, x1: int, y1: int, umap: O
     return pixel_coverage(q / norm, gx / norm, gy / norm)
 
 
+def _sensor(image: np.ndarray, options: RenderOptions) -> np.ndarray:
+    """The sensor's side of a radiance image: noise, 8-bit quantisation, JPEG, the output encoding."""
+    height, width = image.shape[:2]
+    if options.noise_sigma > 0:
+        rng = np.random.default_rng(options.seed)
+        noise = _cached(('noise', width, height), lambda: _noise_field(width, height))
+        oy, ox = rng.integers(0, height + 1), rng.integers(0, width + 1)
+        image += options.noise_sigma * noise[oy:oy + height, ox:ox + width]
+    np.clip(image, 0.0, 255.0, out=image)
+    image = cv2.convertScaleAbs(image)
+    if options.jpeg_quality is not None:
+        image = cv2.imdecode(cv2.imencode('.jpg', image, [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality])[1],
+                             cv2.IMREAD_GRAYSCALE)
+    if options.encoding == 'bgr8':
+        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    return image
+
+
 def render_target(camera: PinholeCamera, target: DotTarget, T_camera_target: np.ndarray,
                   options: RenderOptions = RenderOptions()) -> RenderedImage:
     """Render the target seen from T_camera_target (the target in the camera optical frame)."""
@@ -268,18 +286,7 @@ def render_target(camera: PinholeCamera, target: DotTarget, T_camera_target: np.
         change = (scene['lighting'][region] * dot_level - scene['radiance'][region]) * coverage
         image[region] += _blur(change.astype(np.float32), options, cv2.BORDER_CONSTANT)
 
-    if options.noise_sigma > 0:
-        rng = np.random.default_rng(options.seed)
-        noise = _cached(('noise', width, height), lambda: _noise_field(width, height))
-        oy, ox = rng.integers(0, height + 1), rng.integers(0, width + 1)
-        image += options.noise_sigma * noise[oy:oy + height, ox:ox + width]
-    np.clip(image, 0.0, 255.0, out=image)
-    image = cv2.convertScaleAbs(image)
-    if options.jpeg_quality is not None:
-        image = cv2.imdecode(cv2.imencode('.jpg', image, [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality])[1],
-                             cv2.IMREAD_GRAYSCALE)
-    if options.encoding == 'bgr8':
-        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    image = _sensor(image, options)
     centres_camera = transform_points(T, target.points)
     in_front = centres_camera[:, 2] > 0
     centres = np.full((len(radii), 2), np.nan)

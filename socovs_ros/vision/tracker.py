@@ -1,5 +1,8 @@
 """Dot tracker: follow the target's dots from frame to frame and estimate the pose.
 
+Size: one tracking loop over one frame's state (prediction, windows, reacquisition, pose); the
+measuring and ordering of dots are their own modules.
+
 Dots are found and measured by `dot_measurement.DotMeasurer` and ordered by `dot_order`; this module
 is the tracking loop.
 

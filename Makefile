@@ -26,7 +26,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q test
 
 bench: $(STAMP)
-	$(PY) -m bench.run_all
+	$(PY) -m bench.run_all --out docs/benchmarks.md
 
 lint: $(STAMP)
 	$(PY) -m flake8 socovs_ros test bench launch

@@ -15,14 +15,24 @@ def machine_description() -> str:
 
 
 def main() -> int:
-    only = sys.argv[1:] or MODULES
-    print(f'# socovs_ros benchmarks\n\nMachine: {machine_description()}\n')
+    """`python -m bench.run_all [--out FILE] [MODULE ...]`: every report (or the named ones) on stdout, and
+    with --out into FILE too (`make bench` writes docs/benchmarks.md)."""
+    args = sys.argv[1:]
+    out = None
+    if args[:1] == ['--out']:
+        out, args = args[1], args[2:]
+    text = [f'# socovs_ros benchmarks\n\nMachine: {machine_description()}\n']
+    print(text[0])
     failed = False
-    for name in only:
+    for name in args or MODULES:
         module = importlib.import_module(name)
         report, ok = module.run()
         print(report)
+        text.append(report)
         failed |= not ok
+    if out is not None:
+        with open(out, 'w', encoding='utf-8') as stream:
+            stream.write('\n'.join(text))
     return 1 if failed else 0
 
 

@@ -38,7 +38,7 @@ from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.robot import RobotModel
 from socovs_ros.core.schema import WATCHDOG as SPECS
 from socovs_ros.nodes.conversions import (DESCRIPTION_QOS, RECORD_QOS, InputGuard, diagnostic,
-                                          stamp_to_seconds)
+                                          diagnostic_array, stamp_to_seconds)
 from socovs_ros.nodes.parameters import LiveParameters, declare
 from socovs_ros.nodes.runtime import run
 
@@ -191,9 +191,8 @@ class CommandWatchdogNode(Node):
         now = self._now()
         if (state, level) != self.last_report or now - self.last_diagnostics >= DIAGNOSTICS_PERIOD_S:
             self.last_report, self.last_diagnostics = (state, level), now
-            array = DiagnosticArray(status=[diagnostic(name, level, state, values, hardware_id)])
-            array.header.stamp = self.get_clock().now().to_msg()
-            self.diagnostics_pub.publish(array)
+            self.diagnostics_pub.publish(diagnostic_array(diagnostic(name, level, state, values, hardware_id),
+                                                          self.get_clock().now().to_msg()))
 
 
 def main(args=None):

@@ -10,7 +10,7 @@ from typing import Dict, Optional
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped, TwistStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -255,6 +255,13 @@ def diagnostic(name: str, level: bytes, message: str, values: Dict[str, object],
         return f'{v:.6g}' if isinstance(v, (float, np.floating)) else str(v)
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=text(v)) for k, v in values.items()])
+
+
+def diagnostic_array(status: DiagnosticStatus, stamp: Time) -> DiagnosticArray:
+    """A /diagnostics message of one status, stamped."""
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = stamp
+    return array
 
 
 def diagnostic_values(msg: DiagnosticStatus) -> Dict[str, str]:

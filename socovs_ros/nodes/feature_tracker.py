@@ -41,7 +41,8 @@ from socovs_ros.core.pose import invert_transform
 from socovs_ros.core.schema import TRACKER
 from socovs_ros.core.settings import pose_parameter
 from socovs_ros.nodes.conversions import (RECORD_QOS, CameraInfoReader, InputGuard, MalformedMessage,
-                                          check_stamp, diagnostic, diagnostic_values, image_to_msg,
+                                          check_stamp, diagnostic, diagnostic_array, diagnostic_values,
+                                          image_to_msg,
                                           polygon_from_points, pose_msg_from_transform)
 from socovs_ros.nodes.parameters import LiveParameters, declare
 from socovs_ros.nodes.runtime import run
@@ -171,9 +172,7 @@ class FeatureTrackerNode(Node):
             last = self.last_status
             status = diagnostic(last.name, last.level, last.message, {**diagnostic_values(last), **counters},
                                 last.hardware_id)
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+        self.diagnostics_pub.publish(diagnostic_array(status, self.get_clock().now().to_msg()))
 
 
 def main(args=None):

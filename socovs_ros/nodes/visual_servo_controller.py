@@ -39,7 +39,8 @@ from socovs_ros.core.session import ServoSession
 from socovs_ros.core.settings import Settings, build_settings, live_change_problem, pose_parameter
 from socovs_ros.core.supervisor import Decision, ServoState
 from socovs_ros.nodes.conversions import (DESCRIPTION_QOS, RECORD_QOS, CameraInfoReader, InputGuard,
-                                          MalformedMessage, check_stamp, diagnostic, diagnostic_values,
+                                          MalformedMessage, check_stamp, diagnostic, diagnostic_array,
+                                          diagnostic_values,
                                           joint_positions_from_msg, points_from_polygon, seconds_to_stamp,
                                           transform_from_pose_msg, twist_msg)
 from socovs_ros.nodes.parameters import LiveParameters, declare
@@ -279,10 +280,8 @@ class VisualServoControllerNode(Node):
         if self.session.changed or now - self.last_diagnostics >= DIAGNOSTICS_PERIOD_S or now < \
                 self.last_diagnostics:
             self.last_diagnostics = now
-            array = DiagnosticArray(status=[diagnostic(name, level, state.value,
-                                                       {**values, **self.guard.summary()}, name)])
-            array.header.stamp = self.get_clock().now().to_msg()
-            self.diagnostics_pub.publish(array)
+            status = diagnostic(name, level, state.value, {**values, **self.guard.summary()}, name)
+            self.diagnostics_pub.publish(diagnostic_array(status, self.get_clock().now().to_msg()))
 
 
 def main(args=None):

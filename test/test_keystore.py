@@ -93,8 +93,8 @@ def who(keystore: Path, kind: str, topic: str) -> set:
 
 def test_least_privilege(keystore):
     for command in ('rt/forward_velocity_controller/commands', 'rt/servo_node/delta_twist_cmds'):
-        assert who(keystore, 'publish', command) == {'visual_servo_controller', 'command_watchdog',
-                                                     'calibration'}
+        assert who(keystore, 'publish', command) == {'command_watchdog', 'calibration'}   # not the controller
+    assert who(keystore, 'publish', 'rt/visual_servo_controller/commands') == {'visual_servo_controller'}
     for service in ('enable', 'capture_goal'):
         assert who(keystore, 'publish', f'rq/visual_servo_controller/{service}Request') == {'operator'}
         assert who(keystore, 'publish', f'rr/visual_servo_controller/{service}Reply') == \

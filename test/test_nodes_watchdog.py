@@ -280,7 +280,7 @@ def test_sigint_and_sigterm_zero_the_arm_and_exit_0_without_a_traceback(ros_doma
     rclpy.init(context=context, domain_id=ros_domain)
     try:
         side = Neighbours(context, 'joint')
-        for _ in range(20):                  # forwarding for a while first (slow to start on a loaded machine)
+        for _ in range(20):                  # forwarding for a while first (slow to start under load)
             side.servo(MOVING, 0.25)
             if np.count_nonzero([v == MOVING for _, v in side.arm]) > 5:
                 break

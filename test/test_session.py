@@ -119,6 +119,17 @@ def test_a_goal_from_parameters_replaces_a_captured_one_and_an_implausible_one_i
     assert session.goals.captured is None and session.goal.camera_pose[2, 3] == pytest.approx(-1.2)
 
 
+def test_the_image_bounds_must_lie_inside_the_camera_image():
+    session = ServoSession(settings(image_bounds=[10.0, 10.0, 630.0, 470.0]), POINTS, scenario_goal_pose=GOAL,
+                           enabled=True)
+    assert '512x512 image of camera_info' in session.set_camera(CAMERA)   # 630 > 512: refused
+    d = session.tick(1.0)
+    assert d.state == ServoState.WAITING and d.reason.startswith('camera_info refused: image_bounds')
+    session = camera_session(image_bounds=[10.0, 10.0, 500.0, 500.0])
+    with pytest.raises(ConfigError, match='do not lie inside the 512x512 image'):
+        session.check(settings(image_bounds=[10.0, 10.0, 600.0, 500.0]))       # a live set: refused
+
+
 def test_the_latency_policy_is_the_feature_age_plus_the_command_latency_capped():
     session = camera_session(uncertainty_latency_s=0.01, max_latency_s=0.05)
     measure(session, START, 1.0)

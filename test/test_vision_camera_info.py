@@ -9,9 +9,9 @@ from sensor_msgs.msg import CameraInfo
 
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform_from_xyz_rpy_deg, transform_points
-from socovs_ros.nodes.conversions import CameraInfoReader, MalformedMessage, camera_to_msg
-from socovs_ros.vision.camera_info import (camera_from_calibration, check_image_bounds, load_camera_info,
-                                           undistort_points)
+from socovs_ros.nodes.conversions import CameraInfoReader, camera_to_msg
+from socovs_ros.core.camera import check_image_bounds
+from socovs_ros.vision.camera_info import camera_from_calibration, load_camera_info, undistort_points
 from socovs_ros.vision.renderer import render_target
 from socovs_ros.vision.target import load_target
 from socovs_ros.vision.tracker import DotTracker
@@ -122,12 +122,7 @@ def test_image_bounds_must_lie_inside_the_camera_info_image():
     check_image_bounds([10, 10, 630, 470], 640, 480)
     with pytest.raises(ConfigError, match=r'image_bounds \[10, 10, 630, 470\] do not lie inside the 320x240'):
         check_image_bounds([10, 10, 630, 470], 320, 240)
-    camera = camera_from_calibration(320, 240, [300.0, 0, 160.0, 0, 300.0, 120.0, 0, 0, 1], [])
-    msg = camera_to_msg(camera, CameraInfo().header)
-    assert CameraInfoReader().read(msg)                  # without bounds: accepted
-    with pytest.raises(MalformedMessage, match='320x240 image of camera_info'):
-        CameraInfoReader(image_bounds=(10.0, 10.0, 630.0, 470.0)).read(msg)
-    assert CameraInfoReader(image_bounds=(10.0, 10.0, 310.0, 230.0)).read(msg)
+    # the controller applies it to every CameraInfo and every live image_bounds: test_session.py
 
 
 def test_camera_info_messages_keep_the_model():

@@ -123,3 +123,11 @@ class PinholeCamera:
             raise ConfigError(f'{where}.distortion: expected a list of 5 numbers')
         values.update({k: float(values[k]) for k in ('fx', 'fy', 'cx', 'cy')})
         return cls(distortion=tuple(distortion), **values)
+
+
+def check_image_bounds(bounds, width: int, height: int, where: str = 'image_bounds') -> None:
+    """ConfigError unless [u_min, v_min, u_max, v_max] is an ordered box inside the width x height image."""
+    u0, v0, u1, v1 = (float(b) for b in bounds)
+    if not (0.0 <= u0 < u1 <= width and 0.0 <= v0 < v1 <= height):
+        raise ConfigError(f'{where} [{u0:g}, {v0:g}, {u1:g}, {v1:g}] do not lie inside the {width}x{height} '
+                          'image of camera_info')

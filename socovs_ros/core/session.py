@@ -27,7 +27,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.camera import PinholeCamera, check_image_bounds
 from socovs_ros.core.clock import ClockWatch
 from socovs_ros.core.controllers import limit_twist
 from socovs_ros.core.errors import ConfigError
@@ -80,7 +80,7 @@ class ServoSession:
         self.camera: Optional[PinholeCamera] = None
         self.robot: Optional[RobotModel] = None          # the arm with the camera as its tool
         self.controller = self.fallback = self.goal = self.measurement = self.joints = None
-        self.goal_problem = self.model_fault = self.model_note = ''
+        self.goal_problem = self.model_fault = self.model_note = self.camera_problem = ''
         self.pending_model: Optional[RobotModel] = None
         self.enabled = bool(enabled)
         self.tracker_lost = None                          # (stamp, reason) of the newest 'lost' report
@@ -100,6 +100,8 @@ class ServoSession:
     def check(self, settings: Settings) -> Settings:
         """The settings, or ConfigError when the goal they give is implausible with the current camera."""
         if self.camera is not None:
+            if settings.config.image_bounds is not None:
+                check_image_bounds(settings.config.image_bounds, self.camera.width, self.camera.height)
             problem = self.goals.resolve_new(self.settings, settings, self.camera)
             if problem:
                 raise ConfigError(problem)
@@ -151,10 +153,19 @@ class ServoSession:
             self.gate.reset()
 
     # -------------------------------------------------------------------------------- events
-    def set_camera(self, camera: PinholeCamera) -> None:
-        """New intrinsics: the controller is rebuilt for them."""
-        self.camera = camera
+    def set_camera(self, camera: PinholeCamera) -> str:
+        """New intrinsics ('' when adopted: the controller is rebuilt for them), or why not: the image
+        must contain the visibility bounds (3.22)."""
+        bounds = self.settings.config.image_bounds
+        try:
+            if bounds is not None:
+                check_image_bounds(bounds, camera.width, camera.height)
+        except ConfigError as error:
+            self.camera_problem = str(error)
+            return self.camera_problem
+        self.camera, self.camera_problem = camera, ''
         self._build_controller()
+        return ''
 
     def set_robot(self, model: RobotModel, joint_names: Sequence[str] = ()) -> str:
         """Joint space: the arm's chain (the camera at hand_eye on its tip); '' when adopted, else why not.
@@ -348,7 +359,8 @@ class ServoSession:
     def _waiting(self) -> str:
         """Why servoing cannot start yet ('' when nothing is missing)."""
         if self.camera is None:
-            return 'no camera_info yet'
+            return f'camera_info refused: {self.camera_problem}' if self.camera_problem else \
+                'no camera_info yet'
         if self.space == 'joint' and self.robot is None:
             return 'no robot_description yet'
         if self.space == 'joint' and self.joints is None and not self.clock_jump:

@@ -20,7 +20,7 @@ from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.clock import CLOCK_SKEW_S
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform
-from socovs_ros.vision.camera_info import camera_from_calibration, check_image_bounds
+from socovs_ros.vision.camera_info import camera_from_calibration
 
 #: Channels of the image encodings the tracker accepts.
 IMAGE_CHANNELS = {'mono8': 1, 'bgr8': 3, 'rgb8': 3}
@@ -117,27 +117,19 @@ def camera_from_msg(msg: CameraInfo) -> PinholeCamera:
 
 class CameraInfoReader:
     """camera_from_msg for a stream of CameraInfo: a message with the same size, model, D and K as the
-    last one accepted is not parsed again (cameras publish one with every image). With `image_bounds`
-    ([u_min, v_min, u_max, v_max], e.g. the controller's (3.22) bounds), a CameraInfo whose image does
-    not contain them is refused too, naming both."""
+    last one accepted is not parsed again (cameras publish one with every image). Whether the image
+    contains the controller's (3.22) bounds is the servo session's rule (core.session)."""
 
-    def __init__(self, image_bounds=None):
+    def __init__(self):
         self.camera: Optional[PinholeCamera] = None
-        self.image_bounds = image_bounds
         self._key = None
 
     def read(self, msg: CameraInfo) -> bool:
         """Update `camera` from msg; True when it changed. Raises MalformedMessage like camera_from_msg."""
-        key = (msg.width, msg.height, msg.distortion_model, msg.k.tobytes(), msg.d.tobytes(),
-               None if self.image_bounds is None else tuple(self.image_bounds))
+        key = (msg.width, msg.height, msg.distortion_model, msg.k.tobytes(), msg.d.tobytes())
         if key == self._key:
             return False
         camera = camera_from_msg(msg)
-        if self.image_bounds is not None:
-            try:
-                check_image_bounds(self.image_bounds, camera.width, camera.height)
-            except ConfigError as error:
-                raise MalformedMessage(str(error)) from None
         self._key, changed, self.camera = key, camera != self.camera, camera
         return changed
 

@@ -156,8 +156,9 @@ class VisualServoControllerNode(Node):
             self.guard.reject('camera_info', str(error))
             return
         self.camera_frame = self.camera_frame or msg.header.frame_id
-        if changed:
-            self.session.set_camera(self.camera_info.camera)
+        problem = self.session.set_camera(self.camera_info.camera) if changed else ''
+        if problem:
+            self.guard.reject('camera_info', problem)
 
     def _on_features(self, msg: PolygonStamped) -> None:
         try:

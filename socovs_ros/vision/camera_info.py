@@ -56,14 +56,6 @@ def camera_from_calibration(width, height, K, D, distortion_model: str = 'plumb_
         raise ConfigError(f'{where}: {error}') from None
 
 
-def check_image_bounds(bounds, width: int, height: int, where: str = 'image_bounds') -> None:
-    """ConfigError unless [u_min, v_min, u_max, v_max] is an ordered box inside the width x height image."""
-    u0, v0, u1, v1 = (float(b) for b in bounds)
-    if not (0.0 <= u0 < u1 <= width and 0.0 <= v0 < v1 <= height):
-        raise ConfigError(f'{where} [{u0:g}, {v0:g}, {u1:g}, {v1:g}] do not lie inside the {width}x{height} '
-                          'image of camera_info')
-
-
 def undistort_points(camera: PinholeCamera, pixels: np.ndarray, criteria) -> np.ndarray:
     """Undistorted pixels (..., 2) of distorted ones (P = K): cv2.undistortPoints, or cv2.fisheye's for
     the equidistant model."""

@@ -106,7 +106,7 @@ class Structure:
 
     def image_limits(self):
         """(s_lo, s_hi) of (3.22): the image bounds tiled over the points' (u, v) (read-only arrays)."""
-        return _image_limits(tuple(float(v) for v in self.image_bounds), self.n_points)
+        return image_limits(tuple(float(v) for v in self.image_bounds), self.n_points)
 
     def t_pattern(self) -> np.ndarray:
         """Which entries of T (6 x m) can be nonzero."""
@@ -116,7 +116,8 @@ class Structure:
 
 
 @functools.lru_cache(maxsize=64)
-def _image_limits(bounds: tuple, n_points: int):
+def image_limits(bounds: tuple, n_points: int):
+    """(s_lo, s_hi) of (3.22) for image bounds (u_min, v_min, u_max, v_max), tiled (read-only arrays)."""
     u_min, v_min, u_max, v_max = bounds
     limits = np.tile([u_min, v_min], n_points), np.tile([u_max, v_max], n_points)
     for array in limits:
@@ -128,20 +129,21 @@ class Tick:
     """One tick's data. e_c (6,), e_s (2n,) px, G = G_c (6x6), L (2n x 6) px (robust: L̂), s (2n,) px,
     σ, degenerate = (‖e_c‖ ≈ 0, ‖e_s‖ ≈ 0), Δt, λ, w, α; T (6 x m, joint space); robust: R (2n x 6),
     D (6,), noise_px; joint space: x_bounds = [upper; -lower] of q̇ and x_cap their cap over σ;
-    twist_bounds = [hi; -lo] of the twist_rows; reduced: ρ enters (3.17) (a `rate` program). The program
+    twist_bounds = [hi; -lo] of the twist_rows; reduced: ρ enters (3.17) (a `rate` program); tighten:
+    None or (hi, lo) px (2n,) each, how much further inside (3.22) must end (core.visibility). The program
     adds C = [e_c  G Δt T], S = [e_s  L Δt T] (Fortran) with their blocks GH = G Δt T, LH = L Δt T, and
     H = Δt T; the visibility rows count in `relaxed` the robust (3.22) bounds violated in the worst case."""
 
     __slots__ = ('e_c', 'e_s', 'G', 'L', 's', 'sigma', 'degenerate', 'dt', 'lam', 'w', 'alpha', 'T', 'R',
                  'D', 'noise_px', 'x_bounds', 'x_cap', 'twist_bounds', 'reduced', 'C', 'S', 'GH', 'LH', 'H',
-                 'relaxed')
+                 'relaxed', 'tighten')
 
     def __init__(self, e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha, T=None, R=None, D=None,
-                 noise_px=0.0, x_bounds=None, x_cap=None, twist_bounds=None, reduced=False):
+                 noise_px=0.0, x_bounds=None, x_cap=None, twist_bounds=None, reduced=False, tighten=None):
         self.e_c, self.e_s, self.G, self.L, self.s, self.sigma = e_c, e_s, G, L, s, sigma
         self.degenerate, self.dt, self.lam, self.w, self.alpha, self.T = degenerate, dt, lam, w, alpha, T
         self.R, self.D, self.noise_px, self.x_bounds, self.x_cap = R, D, noise_px, x_bounds, x_cap
-        self.twist_bounds, self.reduced, self.relaxed = twist_bounds, reduced, 0
+        self.twist_bounds, self.reduced, self.relaxed, self.tighten = twist_bounds, reduced, 0, tighten
 
 
 class Work:
@@ -317,8 +319,9 @@ def error_displacement(s: Structure, c: dict) -> Optional[Rows]:
 
 
 def visibility(s: Structure, c: dict) -> Optional[Rows]:
-    """(3.22): s_lo + ν ≤ s + L (D + d) ∓ R y ≤ s_hi - ν (nominal: ν = 0, D = 0, no R y); a coordinate
-    already outside has that bound relaxed to where it is (it may not move further out)."""
+    """(3.22): s_lo + ν + θ_lo ≤ s + L (D + d) ∓ R y ≤ s_hi - ν - θ_hi (nominal: ν = 0, D = 0, no R y; θ
+    the tick's tightening, 0 unless core.visibility asks); a coordinate already outside has that bound
+    relaxed to where it is (it may not move further out; tightened, it must move in by θ)."""
     if s.image_bounds is None:
         return None
     k2, x = 2 * s.n_points, c['x']
@@ -343,6 +346,9 @@ def visibility(s: Structure, c: dict) -> Optional[Rows]:
         np.multiply(b, 1.0 / t.sigma, out=b)
         t.relaxed = int(np.count_nonzero(b < 0.0)) if s.robust else 0
         np.maximum(b, 0.0, out=b)
+        if t.tighten is not None:     # from the relaxed bound: the point must move in by θ
+            hi -= t.tighten[0] / t.sigma
+            lo -= t.tighten[1] / t.sigma
         np.minimum(b, cap, out=b)
     return Rows('visibility', NONNEGATIVE, 2 * k2, terms, fill)
 

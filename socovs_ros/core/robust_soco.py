@@ -53,8 +53,10 @@ import numpy as np
 from socovs_ros.core.cone_program import ConeProgram, Structure, Tick, image_slack
 from socovs_ros.core.controllers import ControlFailure
 from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.pose import se3_exp
 from socovs_ros.core.soco import SocoController
 from socovs_ros.core.uncertainty import Uncertainty, delay_pieces, interaction_bounds
+from socovs_ros.core.visibility import scaled_rate
 
 #: weight of α τ_c + τ_s against ρ in the reduced-rate phase. Smaller weights find a rate closer to the
 #: fastest, but at the noise floor the motion is then fixed by the constraints, not by (3.16), and it
@@ -80,6 +82,8 @@ def admits(structure: Structure, twist, delta, tick: Tick) -> bool:
         slack_hi, slack_lo = image_slack(*structure.image_limits(), tick.s, tick.noise_px)
         if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
             return False
+        if tick.tighten is not None:
+            slack_hi, slack_lo = slack_hi - tick.tighten[0], slack_lo - tick.tighten[1]
         moved, worst = tick.L @ delta, tick.R @ np.abs(delta)
         if np.any(moved + worst > slack_hi) or np.any(worst - moved > slack_lo):
             return False
@@ -156,18 +160,44 @@ class RobustSocoController(SocoController):
 
     def pending_displacement(self) -> np.ndarray:
         """D: ∫ twist dt of the commands already issued that act during the next latency_s (6,)."""
-        k, D = len(self._history), np.zeros(6)
-        for j, seconds in delay_pieces(k, self._latency, self.config.dt, 0.0, self._latency):
-            if 0 <= j < k:
-                D += seconds * self._history[j]
+        D = np.zeros(6)
+        for twist, seconds in self._pending_pieces():
+            D += seconds * twist
         return D
 
+    def _pending_pieces(self):
+        """(twist, seconds) of the commands already issued that act during the next latency_s, in order."""
+        k = len(self._history)
+        return [(self._history[j], seconds)
+                for j, seconds in delay_pieces(k, self._latency, self.config.dt, 0.0, self._latency) if 0 <= j < k]
+
+    def _pending_motion(self):
+        """T_now_start: the exact motion of the pending commands (core.visibility starts from it)."""
+        pieces = self._pending_pieces()
+        if not pieces:
+            return None
+        T = np.eye(4)
+        for twist, seconds in pieces:
+            T = T @ se3_exp(twist * seconds)
+        return T
+
+    def _worst_case(self):
+        """noise_px + R |D + v t|: the model error the robust (3.22) covers, along the motion (None when
+        this tick is nominal; R is the hull of this tick's first solve)."""
+        def worst(twist, times):
+            if self._hull is None:
+                return 0.0
+            R, D, noise = self._hull
+            return noise + np.abs(D[None, :] + times[:, None] * twist[None, :]) @ R.T
+        return worst
+
     def compute(self, m):
-        self._rate = self._relaxed = None
+        self._rate = self._relaxed = self._hull = None
         out = super().compute(m)
         self._history.append(np.asarray(out.twist, dtype=float).copy())
         del self._history[:-HISTORY]
         if out.status == 'ok' and self._rate is not None:
+            self._rate = scaled_rate(self._rate, self._kappa)
             out.reduced_rate = self._rate > self.config.error_reduction_rate
             out.achieved_rate = self._rate
             notes = [f'reduced rate: lambda {self._rate:.6g} (the configured '
@@ -176,7 +206,7 @@ class RobustSocoController(SocoController):
             if self._relaxed:
                 notes.append(f'visibility relaxed on {self._relaxed} coordinate(s) already outside '
                              'the bounds in the worst case: they may not move further out')
-            out.reason = '; '.join(notes)
+            out.reason = '; '.join(notes + [self.scaled_note()] * (self._kappa < 1.0))
         return out
 
     def _solve_tick(self, features, depths, e_c, e_s, G, L, s, sigma, degenerate):
@@ -202,7 +232,10 @@ class RobustSocoController(SocoController):
                                   delayed=delayed, rate_epsilon=REDUCED_RATE_EPSILON)
             self._robust = ConeProgram(structure, 'robust SOCO')
         tick = Tick(e_c, e_s, G, L, s, sigma, degenerate, config.dt, lam, self._weight, self.alpha, R=R,
-                    D=self.pending_displacement(), noise_px=u.noise_px, twist_bounds=self._camera_bounds)
+                    D=self.pending_displacement(), noise_px=u.noise_px, twist_bounds=self._camera_bounds,
+                    tighten=self._tighten)
+        if robust and self._hull is None:
+            self._hull = (R, tick.D, u.noise_px)
         iterations = 0
         if robust:
             if self._nominal_wait:

@@ -29,6 +29,11 @@ Choices that the paper leaves open, and why:
 - Speed: one persistent Clarabel solver per program structure (number of points, free axes, finite
   velocity limits, visibility on/off; rebuilt by set_goal, reset and update_config), updated in place;
   a tick the persistent solver does not solve is retried once on a fresh solver (core.cone_program).
+- Visibility along the whole motion (issue #15, core.visibility, docs/visibility.md): (3.22) holds for
+  the first-order prediction at the tick's end; every command is then checked on the exact motion of
+  the believed model over the time it acts, and (3.22) tightened by the overshoot and the tick re-solved
+  (at most core.visibility.ROUNDS times), else the command scaled down along its direction until its
+  motion is inside (the reason says so; the decrease it still guarantees is 1 - κ(1 - λ)).
 - Status: Clarabel 'Solved' gives 'ok'; (almost) primal infeasible gives 'infeasible' (λ cannot be met
   inside the boxes, e.g. at the noise floor or under tight velocity limits); anything else 'solver_failed'.
 """
@@ -37,12 +42,13 @@ from typing import Optional
 
 import numpy as np
 
-from socovs_ros.core.cone_program import VELOCITY_CAP, ConeProgram, Structure, Tick
+from socovs_ros.core.cone_program import VELOCITY_CAP, ConeProgram, Structure, Tick, image_limits
 from socovs_ros.core.controllers import BadInput, ControlFailure, VisualServoController, inside_box
 from socovs_ros.core.errors import SingularOrientationError
 from socovs_ros.core.interaction import servo_interaction_matrix
 from socovs_ros.core.pose import pose_error, pose_jacobian, pose_vector
-from socovs_ros.core.servo import ServoMeasurement
+from socovs_ros.core.servo import ControlOutput, ControlStatus, ServoMeasurement
+from socovs_ros.core.visibility import Window, camera_points, joint_motions, keep_inside, twist_motions
 
 #: ‖[e_c; w e_s]‖ below this is "at the goal": zero twist, status 'ok'.
 CONVERGED_NORM = 1e-12
@@ -81,7 +87,19 @@ class SocoController(VisualServoController):
     def __init__(self, config, camera, robot=None):
         self._problem = self._boxed = None
         self._box_bound = False               # the last joint-space tick needed the box rows
+        self._tighten, self._kappa = None, 1.0     # core.visibility's (3.22) tightening, its scale-down
         super().__init__(config, camera, robot)
+
+    def compute(self, m: ServoMeasurement) -> ControlOutput:
+        self._kappa = 1.0
+        out = super().compute(m)
+        if self._kappa < 1.0 and out.status == ControlStatus.OK:
+            out.reason = '; '.join(filter(None, (out.reason, self.scaled_note())))
+        return out
+
+    def scaled_note(self) -> str:
+        """The reason's note when core.visibility scaled this tick's command down ('' when it did not)."""
+        return f'visibility along the motion: command scaled by {self._kappa:.3g}' if self._kappa < 1.0 else ''
 
     @property
     def alpha(self):
@@ -156,7 +174,49 @@ class SocoController(VisualServoController):
         data = self._tick_data(features, depths, pose)
         if data is None:
             return [0.0] * 6, 0
-        return self._solve_tick(features, depths, *data)
+        first = self._solve_tick(features, depths, *data)
+        if self.config.image_bounds is None:
+            return first
+        start = self._pending_motion()
+        window = self._window(features, depths, self.config.dt,
+                              lambda twist, times: twist_motions(twist, times, start), start)
+        twist, iterations, self._kappa = keep_inside(window, first, lambda: self._solve_tick(features, depths, *data),
+                                                     self._set_tightening)
+        return twist.tolist(), iterations
+
+    def _joint_command(self, m, features, depths, pose):
+        """The base's joint-space tick, its q̇ kept visible along the arm's motion (core.visibility)."""
+        out = super()._joint_command(m, features, depths, pose)
+        if self.config.image_bounds is None:
+            return out
+        q, outputs = np.asarray(m.joint_positions, dtype=float), [out]
+
+        def solve():
+            outputs.append(super(SocoController, self)._joint_command(m, features, depths, pose))
+            return outputs[-1].joint_velocities, outputs[-1].iterations
+        window = self._window(features, depths, self.config.dt + self.joint_delay_s,
+                              lambda qdot, times: joint_motions(self.robot, q, qdot, times))
+        qdot, iterations, self._kappa = keep_inside(window, (out.joint_velocities, out.iterations), solve,
+                                                    self._set_tightening)
+        return ControlOutput(outputs[-1].twist * self._kappa, ControlStatus.OK, '', 0.0, int(iterations), qdot)
+
+    def _window(self, features, depths, horizon, motions, start=None) -> Window:
+        """core.visibility's exact prediction of this tick over `horizon` s (believed points and bounds)."""
+        points = camera_points(self.camera, features, self._goal_depths if depths is None else depths)
+        s_lo, s_hi = image_limits(tuple(float(v) for v in self.config.image_bounds), len(features))
+        return Window(self.camera, points, s_lo, s_hi, horizon, motions, self._worst_case(), start)
+
+    def _set_tightening(self, hi, lo) -> None:
+        """core.visibility's tightening of (3.22) for this tick's next solves (None: none)."""
+        self._tighten = None if hi is None else (hi, lo)
+
+    def _pending_motion(self):
+        """T_now_start: the camera's motion before this tick's command acts (robust_soco: the latency)."""
+        return None
+
+    def _worst_case(self):
+        """The model error (3.22) covers along the motion, f(command, times) -> (N, 2n) px; None nominal."""
+        return None
 
     def _solve_tick(self, features, depths, e_c, e_s, G, L, s, sigma, degenerate):
         """(twist6, iterations) of the camera-space cone program for this tick's data (robust_soco
@@ -167,7 +227,7 @@ class SocoController(VisualServoController):
                                                   config.image_bounds, self._camera_rows))
         v_free, iterations = self._problem.solve(Tick(e_c, e_s, G, L, s, sigma, degenerate, config.dt,
                                                       config.error_reduction_rate, self._weight, self.alpha,
-                                                      twist_bounds=self._camera_bounds))
+                                                      twist_bounds=self._camera_bounds, tighten=self._tighten))
         if len(v_free) == 6:
             return v_free, iterations
         twist = [0.0] * 6
@@ -249,4 +309,4 @@ class SocoController(VisualServoController):
         config = self.config
         return problem.solve(Tick(*data, config.dt, config.error_reduction_rate, self._weight, self.alpha, T,
                                   x_bounds=x_bounds, x_cap=x_cap, twist_bounds=twist_bounds,
-                                  reduced=problem.structure.rate))
+                                  reduced=problem.structure.rate, tighten=self._tighten))

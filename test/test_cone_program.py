@@ -48,7 +48,8 @@ def ticks():
     recorded, solve = [], ConeProgram.solve
 
     def recording(self, tick):
-        copy = Tick(*(_copy(getattr(tick, name)) for name in FIELDS[:-1]), reduced=tick.reduced)
+        copy = Tick(*(_copy(getattr(tick, name)) for name in FIELDS[:-1]), reduced=tick.reduced,
+                    tighten=None if tick.tighten is None else tuple(map(_copy, tick.tighten)))
         try:
             result = solve(self, tick)
         except ControlFailure as exc:
@@ -118,8 +119,9 @@ def expected_rows(program, tick, z):
         s_lo, s_hi = s.image_limits()
         shift = t.L @ t.D if s.robust else 0.0
         cap = VISIBILITY_CAP / t.w + ((np.abs(t.L) + t.R) @ np.abs(t.D) / sigma if s.robust else 0.0)
-        hi = np.minimum(np.maximum((s_hi - t.noise_px - t.s - shift) / sigma, 0.0), cap)
-        lo = np.minimum(np.maximum((t.s - t.noise_px - s_lo + shift) / sigma, 0.0), cap)
+        theta = (0.0, 0.0) if t.tighten is None else (t.tighten[0] / sigma, t.tighten[1] / sigma)
+        hi = np.minimum(np.maximum((s_hi - t.noise_px - t.s - shift) / sigma, 0.0) - theta[0], cap)
+        lo = np.minimum(np.maximum((t.s - t.noise_px - s_lo + shift) / sigma, 0.0) - theta[1], cap)
         out['visibility'] = np.concatenate((hi - t.L @ d - worst, lo + t.L @ d - worst))
     if s.twist_rows:
         v, nt = (T @ x)[list(s.twist_rows)], len(s.twist_rows)
@@ -157,6 +159,8 @@ def test_the_program_has_the_optimum_of_an_independent_cvxpy_formulation(ticks):
     bounds up to VISIBILITY_CAP/w ~ 4e3 after σ-scaling, duality gap 1e-6)."""
     for variant, found in ticks.items():
         for structure, tick, status in found:
+            if tick.tighten is not None:   # core.visibility's re-solves: the formulation has no tightening
+                continue
             program = ConeProgram(structure)
             try:
                 program.solve(tick)

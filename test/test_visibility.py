@@ -24,7 +24,8 @@ SAMPLES = 60
 def _past_bounds(uv: np.ndarray, bounds) -> float:
     """How far the farthest point is past the bounds (px, ≤ 0 inside)."""
     u_min, v_min, u_max, v_max = bounds
-    return float(np.max(np.concatenate((uv[:, 0] - u_max, u_min - uv[:, 0], uv[:, 1] - v_max, v_min - uv[:, 1]))))
+    u, v = uv[:, 0], uv[:, 1]
+    return float(np.max(np.concatenate((u - u_max, u_min - u, v - v_max, v_min - v))))
 
 
 def _view(scenario, T_target_camera):
@@ -48,7 +49,8 @@ def _random_start(scenario, rng, bounds):
     """A camera pose near the scenario's start (points near the bounds), moved a little, with every point
     inside the bounds."""
     while True:
-        T = scenario.initial_pose @ se3_exp(np.concatenate((rng.normal(0.0, 0.01, 3), rng.normal(0.0, 0.02, 3))))
+        moved = np.concatenate((rng.normal(0.0, 0.01, 3), rng.normal(0.0, 0.02, 3)))
+        T = scenario.initial_pose @ se3_exp(moved)
         uv, depths = _view(scenario, T)
         if np.all(depths > 0.05) and _past_bounds(uv, bounds) < -0.5:
             return T
@@ -128,12 +130,14 @@ def test_robust_soco_with_latency_keeps_the_exact_motion_inside():
     assert worst <= TOLERANCE_PX
 
 
+SLOW_ARM = ['velocity_limits.linear=0.05', 'velocity_limits.angular=0.5']
+BOUNDS_5PX = ['image_bounds.min=[5,5]', 'image_bounds.max=[507,507]']
 SIM_CASES = [
-    ('a255_border_rot90', ['controller.lambda=0.8', 'velocity_limits.linear=0.05', 'velocity_limits.angular=0.5']),
+    ('a255_border_rot90', ['controller.lambda=0.8'] + SLOW_ARM),
     ('a255_border_rot90', ['controller.lambda=0.6']),
     ('case4_rot180_border', ['controller.lambda=0.5']),
-    ('case5_ibvs_local_minimum', ['controller.lambda=0.875', 'image_bounds.min=[5,5]', 'image_bounds.max=[507,507]']),
-    ('case5_ibvs_local_minimum', ['controller.lambda=0.6', 'image_bounds.min=[5,5]', 'image_bounds.max=[507,507]']),
+    ('case5_ibvs_local_minimum', ['controller.lambda=0.875'] + BOUNDS_5PX),
+    ('case5_ibvs_local_minimum', ['controller.lambda=0.6'] + BOUNDS_5PX),
 ]
 
 
@@ -152,8 +156,61 @@ def test_grid_of_issue_15_has_no_run_below_the_tolerance():
     spec = importlib.util.spec_from_file_location('grid', Path(__file__).with_name('visibility_grid.py'))
     grid = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(grid)
-    rows = [grid.run(case, lam, limits) for case in grid.CASES for limits in grid.LIMITS for lam in grid.LAMBDAS]
+    rows = [grid.run(case, lam, limits)
+            for case in grid.CASES for limits in grid.LIMITS for lam in grid.LAMBDAS]
     below = [r for r in rows if r['bounded'] and r['margin'] < grid.TOLERANCE_PX]
     assert not below, below
 
 
+def test_the_remainder_bound_of_the_gate_holds_on_exact_motions():
+    """core.visibility.remainder_bound (the cheap gate's second-order bound) against the se3 exponential,
+    while the points stay in its region: never exceeded (measured: at most 28% of it)."""
+    from socovs_ros.core.camera import PinholeCamera
+    from socovs_ros.core.interaction import pixel_interaction_matrix
+    from socovs_ros.core.visibility import camera_points, remainder_bound
+    camera = PinholeCamera(640, 480, 800.0, 700.0, 300.0, 250.0)
+    region = (330.0 / 800.0, 260.0 / 700.0)
+    rng = np.random.default_rng(7)
+    checked, H = 0, 0.1
+    for _ in range(400):
+        depths = rng.uniform(0.2, 2.0, 3)
+        uv = np.column_stack((rng.uniform(0.0, 630.0, 3), rng.uniform(0.0, 480.0, 3)))
+        points, twist = camera_points(camera, uv, depths), rng.normal(size=6) * rng.uniform(0.01, 3.0)
+        bound = remainder_bound(camera, list(1.0 / depths), region, list(twist), H)
+        if bound is None:
+            continue
+        linear = pixel_interaction_matrix(camera, uv, depths) @ twist
+        for t in np.linspace(0.0, H, 21)[1:]:
+            local = points_in_frame(se3_exp(twist * t), points)
+            xy = local[:, :2] / local[:, 2:3]
+            if np.any(np.abs(xy) > region):
+                break
+            remainder = np.abs(camera.project(local).reshape(-1) - uv.reshape(-1) - linear * t)
+            assert np.all(remainder <= np.array(bound) * (t / H) ** 2 * (1.0 + 1e-9))
+            checked += 1
+    assert checked > 2000
+
+
+def test_keep_inside_scales_a_command_down_when_re_solving_does_not_help():
+    """A program that ignores the tightening: after ROUNDS re-solves the command is scaled down along its
+    direction, and its exact motion (checked independently) is inside; it ends even then."""
+    from socovs_ros.core.camera import PinholeCamera
+    from socovs_ros.core.visibility import ROUNDS, Window, camera_points, keep_inside, twist_motions
+    camera = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
+    uv, depths = np.array([[480.0, 256.0]]), np.array([1.0])
+    s_lo, s_hi = np.array([10.0, 10.0]), np.array([500.0, 500.0])
+    window = Window(camera, camera_points(camera, uv, depths), s_lo, s_hi, 0.1,
+                    lambda twist, times: twist_motions(twist, times), features=uv)
+    command = np.array([-0.3, 0.0, 0.0, 0.0, -0.2, 0.0])      # carries the point out through u = 500
+    solves, tightenings = [], []
+
+    def solve():
+        solves.append(1)
+        return command, 1
+    twist, _, kappa = keep_inside(window, (command, 1), solve, lambda hi, lo: tightenings.append(hi))
+    assert len(solves) == ROUNDS and tightenings[-1] is None
+    assert 0.0 <= kappa < 1.0 and np.allclose(twist, kappa * command)
+    points = camera_points(camera, uv, depths)
+    for t in np.linspace(0.0, 0.1, 101)[1:]:
+        seen = camera.project(points_in_frame(se3_exp(twist * t), points))
+        assert _past_bounds(seen, (10.0, 10.0, 500.0, 500.0)) <= TOLERANCE_PX

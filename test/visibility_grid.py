@@ -1,6 +1,6 @@
 """The grid of issue #15 part 2: every case x λ x velocity limits with SOCO, the continuous margin.
 
-    PYTHONPATH=. python test/visibility_grid.py [OUT.json]     # prints the markdown table of docs/visibility.md
+    PYTHONPATH=. python test/visibility_grid.py [OUT.json]    # prints docs/visibility.md's table
 
 min_bounds_margin_px is the simulator's (core.simulator): the smallest signed distance of the TRUE image
 points to the bounds over the whole executed motion, 10 samples inside every tick.
@@ -24,8 +24,9 @@ def run(case: Path, lam: float, limits: str) -> dict:
     """One grid run's metrics (name, λ, limits, status, steps, min_bounds_margin_px)."""
     scenario = load_scenario(case, [f'controller.lambda={lam}', 'controller.method=soco'] + LIMITS[limits])
     m = simulate(scenario).metrics
-    return {'case': case.stem, 'lambda': lam, 'limits': limits, 'status': str(m['status']), 'steps': m['steps'],
-            'bounded': scenario.image_bounds is not None, 'margin': m['min_bounds_margin_px']}
+    return {'case': case.stem, 'lambda': lam, 'limits': limits, 'status': str(m['status']),
+            'steps': m['steps'], 'bounded': scenario.image_bounds is not None,
+            'margin': m['min_bounds_margin_px']}
 
 
 def table(rows) -> str:

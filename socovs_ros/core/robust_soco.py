@@ -168,8 +168,8 @@ class RobustSocoController(SocoController):
     def _pending_pieces(self):
         """(twist, seconds) of the commands already issued that act during the next latency_s, in order."""
         k = len(self._history)
-        return [(self._history[j], seconds)
-                for j, seconds in delay_pieces(k, self._latency, self.config.dt, 0.0, self._latency) if 0 <= j < k]
+        pieces = delay_pieces(k, self._latency, self.config.dt, 0.0, self._latency)
+        return [(self._history[j], seconds) for j, seconds in pieces if 0 <= j < k]
 
     def _pending_motion(self):
         """T_now_start: the exact motion of the pending commands (core.visibility starts from it)."""

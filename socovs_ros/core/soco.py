@@ -45,10 +45,11 @@ import numpy as np
 from socovs_ros.core.cone_program import VELOCITY_CAP, ConeProgram, Structure, Tick, image_limits
 from socovs_ros.core.controllers import BadInput, ControlFailure, VisualServoController, inside_box
 from socovs_ros.core.errors import SingularOrientationError
-from socovs_ros.core.interaction import servo_interaction_matrix
+from socovs_ros.core.interaction import pixel_interaction_matrix, servo_interaction_matrix
 from socovs_ros.core.pose import pose_error, pose_jacobian, pose_vector
 from socovs_ros.core.servo import ControlOutput, ControlStatus, ServoMeasurement
-from socovs_ros.core.visibility import Window, camera_points, joint_motions, keep_inside, twist_motions
+from socovs_ros.core.visibility import (Window, camera_points, joint_motions, keep_inside, twist_gate,
+                                        twist_motions)
 
 #: ‖[e_c; w e_s]‖ below this is "at the goal": zero twist, status 'ok'.
 CONVERGED_NORM = 1e-12
@@ -99,7 +100,9 @@ class SocoController(VisualServoController):
 
     def scaled_note(self) -> str:
         """The reason's note when core.visibility scaled this tick's command down ('' when it did not)."""
-        return f'visibility along the motion: command scaled by {self._kappa:.3g}' if self._kappa < 1.0 else ''
+        if self._kappa >= 1.0:
+            return ''
+        return f'visibility along the motion: command scaled by {self._kappa:.3g}'
 
     @property
     def alpha(self):
@@ -180,8 +183,13 @@ class SocoController(VisualServoController):
         start = self._pending_motion()
         window = self._window(features, depths, self.config.dt,
                               lambda twist, times: twist_motions(twist, times, start), start)
-        twist, iterations, self._kappa = keep_inside(window, first, lambda: self._solve_tick(features, depths, *data),
-                                                     self._set_tightening)
+        if start is None:
+            used = self._goal_depths if depths is None else depths
+            L = data[3] if self.config.depth_mode == 'current' else \
+                pixel_interaction_matrix(self.camera, features, used)
+            window.gate = twist_gate(window, L, used)
+        twist, iterations, self._kappa = keep_inside(
+            window, first, lambda: self._solve_tick(features, depths, *data), self._set_tightening)
         return twist.tolist(), iterations
 
     def _joint_command(self, m, features, depths, pose):
@@ -198,13 +206,14 @@ class SocoController(VisualServoController):
                               lambda qdot, times: joint_motions(self.robot, q, qdot, times))
         qdot, iterations, self._kappa = keep_inside(window, (out.joint_velocities, out.iterations), solve,
                                                     self._set_tightening)
-        return ControlOutput(outputs[-1].twist * self._kappa, ControlStatus.OK, '', 0.0, int(iterations), qdot)
+        return ControlOutput(outputs[-1].twist * self._kappa, ControlStatus.OK, '', 0.0, int(iterations),
+                             qdot)
 
     def _window(self, features, depths, horizon, motions, start=None) -> Window:
         """core.visibility's exact prediction of this tick over `horizon` s (believed points and bounds)."""
         points = camera_points(self.camera, features, self._goal_depths if depths is None else depths)
-        s_lo, s_hi = image_limits(tuple(float(v) for v in self.config.image_bounds), len(features))
-        return Window(self.camera, points, s_lo, s_hi, horizon, motions, self._worst_case(), start)
+        s_lo, s_hi = image_limits(tuple(self.config.image_bounds), len(features))
+        return Window(self.camera, points, s_lo, s_hi, horizon, motions, self._worst_case(), start, features)
 
     def _set_tightening(self, hi, lo) -> None:
         """core.visibility's tightening of (3.22) for this tick's next solves (None: none)."""
@@ -227,7 +236,8 @@ class SocoController(VisualServoController):
                                                   config.image_bounds, self._camera_rows))
         v_free, iterations = self._problem.solve(Tick(e_c, e_s, G, L, s, sigma, degenerate, config.dt,
                                                       config.error_reduction_rate, self._weight, self.alpha,
-                                                      twist_bounds=self._camera_bounds, tighten=self._tighten))
+                                                      twist_bounds=self._camera_bounds,
+                                                      tighten=self._tighten))
         if len(v_free) == 6:
             return v_free, iterations
         twist = [0.0] * 6

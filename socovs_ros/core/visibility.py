@@ -15,6 +15,8 @@ of κ·command over the window is the motion of the command over κ of it (`firs
 motion of this command) is inside by construction (a coordinate already past its bound has the bound
 relaxed to where it starts). So the step always ends, after at most ROUNDS + 1 + SCALE_STEPS checks.
 """
+import functools
+import math
 from typing import Callable, Optional
 
 import numpy as np
@@ -23,6 +25,9 @@ from socovs_ros.core.controllers import ControlFailure
 
 #: exact samples of the motion over the window a command acts (the simulator measures with 10 per tick)
 SAMPLES = 12
+#: the first, coarse check's samples: a command it finds inside (sag margin of its own spacing) is not
+#: sampled finely (most ticks: the check then costs a quarter)
+COARSE_SAMPLES = 3
 #: the margin for the motion between two samples: this times h²/8 max|ü| (the chord-to-arc distance)
 SAG_SAFETY = 2.0
 #: pixels inside its bound a tightened coordinate is asked to end (the re-solve's own slack)
@@ -31,6 +36,30 @@ SAFETY_PX = 0.01
 ROUNDS = 3
 #: scale-down steps before the command is dropped (κ = 0)
 SCALE_STEPS = 6
+
+
+def remainder_bound(camera, inverse_depths: list, region, twist, horizon: float) -> Optional[list]:
+    """[|u|, |v| per point] px with |s(t) - s - L ξ t| ≤ this · t²/H² for t ≤ H = horizon under a constant
+    twist ξ, or None when the bound's condition fails (docs/visibility.md: second order in ρ‖v‖ and ‖ω‖,
+    valid while the points stay in `region` = (X, Y), |x| ≤ X, |y| ≤ Y, within twice their inverse depth)."""
+    X, Y = region
+    r = math.hypot(X, Y)
+    vx, vy, vz, wx, wy, wz = twist
+    speed, b = math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(wx * wx + wy * wy + wz * wz)
+    if (2.0 * max(inverse_depths) * speed + r * b) * horizon > math.log(2.0):
+        return None
+    sx, sy = math.sqrt(1.0 + X * X), math.sqrt(1.0 + Y * Y)
+    bx = math.sqrt((X * Y) ** 2 + (1.0 + X * X) ** 2 + Y * Y) * b
+    by = math.sqrt((1.0 + Y * Y) ** 2 + (X * Y) ** 2 + X * X) * b
+    cx, cy = math.sqrt(Y * Y + 4.0 * X * X) * b, math.sqrt(X * X + 4.0 * Y * Y) * b
+    half = 0.5 * horizon * horizon
+    out = []
+    for rho in inverse_depths:
+        a = 2.0 * rho * speed                      # P ‖v‖ with P = 2ρ
+        Ax, Ay = sx * a + bx, sy * a + by          # |ẋ| ≤ Ax, |ẏ| ≤ Ay
+        out.append(half * camera.fx * ((a + r * b) * sx * a + Ax * (a + cx) + Ay * sx * b))   # |ẍ| ≤ Qx
+        out.append(half * camera.fy * ((a + r * b) * sy * a + Ay * (a + cy) + Ax * sy * b))   # |ÿ| ≤ Qy
+    return out
 
 
 def camera_points(camera, features: np.ndarray, depths: np.ndarray) -> np.ndarray:
@@ -63,20 +92,31 @@ def twist_motions(twist, times: np.ndarray, start: Optional[np.ndarray] = None) 
 
 def joint_motions(robot, q: np.ndarray, qdot: np.ndarray, times: np.ndarray) -> np.ndarray:
     """(N, 4, 4): T(q)⁻¹ T(q + q̇ t), the camera's motion under a constant q̇ (forward kinematics)."""
-    inverse = np.linalg.inv(robot.forward(q))
-    return np.array([inverse @ robot.forward(q + qdot * t) for t in times])
+    T0 = robot.forward(q)
+    inverse = np.eye(4)
+    inverse[:3, :3] = T0[:3, :3].T
+    inverse[:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
+    return inverse @ np.array([robot.forward(q + qdot * t) for t in times.tolist()])
 
 
 def image_track(camera, points: np.ndarray, motions: np.ndarray) -> np.ndarray:
     """(N, 2n) pixels of the points seen from each pose T_start_now (inf where behind the camera)."""
-    R, t = motions[:, :3, :3], motions[:, :3, 3]
-    local = np.einsum('kji,knj->kni', R, points[None, :, :] - t[:, None, :])   # Rᵀ (p - t)
+    local = (points[None, :, :] - motions[:, None, :3, 3]) @ motions[:, :3, :3]     # rows: Rᵀ (p - t)
     z = local[:, :, 2]
-    with np.errstate(divide='ignore', invalid='ignore'):
-        uv = np.stack((camera.fx * local[:, :, 0] / z + camera.cx, camera.fy * local[:, :, 1] / z + camera.cy),
-                      axis=2)
-    uv[z <= 1e-9] = np.inf
+    if not np.all(z > 1e-9):
+        return np.full((len(motions), 2 * points.shape[0]), np.inf)
+    uv = local[:, :, :2] / z[:, :, None]
+    uv *= (camera.fx, camera.fy)
+    uv += (camera.cx, camera.cy)
     return uv.reshape(len(motions), -1)
+
+
+@functools.lru_cache(maxsize=32)
+def sample_times(horizon: float, samples: int) -> np.ndarray:
+    """0, H/N, ..., H (read-only, cached: the window is the same tick after tick)."""
+    times = np.linspace(0.0, horizon, samples + 1)
+    times.flags.writeable = False
+    return times
 
 
 class Window:
@@ -85,35 +125,44 @@ class Window:
     start of the command, and robust `worst(command, times)` -> (N, 2n) the model error (3.22) covers."""
 
     def __init__(self, camera, points: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray, horizon: float,
-                 motions: Callable, worst: Optional[Callable] = None, start: Optional[np.ndarray] = None):
+                 motions: Callable, worst: Optional[Callable] = None, start: Optional[np.ndarray] = None,
+                 features: Optional[np.ndarray] = None):
         self.camera, self.points, self.horizon = camera, points, horizon
-        self.motions, self.worst = motions, worst
-        origin = image_track(camera, points, (np.eye(4) if start is None else start)[None])[0]
+        self.motions, self.worst, self.gate = motions, worst, None
+        if start is None and features is not None:       # the believed points project to the features
+            origin = np.asarray(features, dtype=float).reshape(-1)
+        else:
+            origin = image_track(camera, points, (np.eye(4) if start is None else start)[None])[0]
         self.lo, self.hi = np.minimum(s_lo, origin), np.maximum(s_hi, origin)   # relaxed where outside
         self.origin = origin
 
-    def excess(self, command, fraction: float = 1.0) -> np.ndarray:
-        """(N, 2n, 2): how far each coordinate of each sample passes its upper / lower bound (px, > 0
-        outside), the sag margin and the robust model error included; `fraction` scales the command."""
+    def certainly_inside(self, command) -> bool:
+        """The cheap check first (`gate`, e.g. `twist_gate`): True when it proves the motion inside."""
+        return self.gate is not None and self.gate(command)
+
+    def excess(self, command, fraction: float = 1.0, samples: int = SAMPLES) -> np.ndarray:
+        """(N, 2n, 2): how far each coordinate of each of N = `samples` samples passes its upper / lower
+        bound (px, > 0 outside), the sag margin and the robust model error included; `fraction` scales
+        the command."""
         command = np.asarray(command, dtype=float) * fraction
-        times = np.linspace(0.0, self.horizon, SAMPLES + 1)
+        times = sample_times(self.horizon, samples)
         track = image_track(self.camera, self.points, self.motions(command, times))
-        if not np.all(np.isfinite(track)):
-            bad = np.zeros((SAMPLES, track.shape[1], 2))
-            bad[~np.isfinite(track[1:])] = np.inf
-            return bad
-        sag = np.zeros(track.shape[1])
-        if SAMPLES > 1:
-            sag = SAG_SAFETY / 8.0 * np.abs(np.diff(track, 2, axis=0)).max(axis=0)
+        if not np.isfinite(track[0, 0]):
+            return np.full((samples, track.shape[1], 2), np.inf)
+        sag = SAG_SAFETY / 8.0 * np.abs(np.diff(track, 2, axis=0)).max(axis=0)
         worst = 0.0 if self.worst is None else self.worst(command, times[1:])
-        out = np.empty((SAMPLES, track.shape[1], 2))
+        out = np.empty((samples, track.shape[1], 2))
         out[:, :, 0] = track[1:] + sag + worst - self.hi
         out[:, :, 1] = self.lo - track[1:] + sag + worst
         return out
 
     def overshoot(self, command) -> np.ndarray:
-        """(2n, 2): the largest excess of each coordinate over the window (upper, lower)."""
-        return self.excess(command).max(axis=0)
+        """(2n, 2): the largest excess of each coordinate over the window (upper, lower); from the coarse
+        samples when they find every coordinate inside."""
+        if self.certainly_inside(command):
+            return np.full((len(self.hi), 2), -1.0)
+        coarse = self.excess(command, samples=COARSE_SAMPLES).max(axis=0)
+        return coarse if coarse.max() <= 0.0 else self.excess(command).max(axis=0)
 
     def first_exit(self, command, fraction: float) -> Optional[int]:
         """The first sample (1..SAMPLES) of fraction·command that passes a bound, None if none does."""
@@ -132,6 +181,35 @@ class Window:
             if kappa <= 0.0:
                 return 0.0
         return kappa if self.first_exit(command, kappa) is None else 0.0
+
+
+def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray) -> Callable:
+    """gate(twist) -> bool for a constant twist from the measurement (no pending motion): the linear
+    prediction L ξ t plus `remainder_bound` (plus the robust model error at t = 0 and t = H) is inside
+    every relaxed bound at both ends of the window; each side is convex in t, so it is inside throughout,
+    and by continuation the points never reach the bounds' region, where the remainder bound holds."""
+    camera, H = window.camera, window.horizon
+    lo, hi = window.lo.tolist(), window.hi.tolist()
+    region = (max(camera.cx - min(lo[0::2]), max(hi[0::2]) - camera.cx) / camera.fx,
+              max(camera.cy - min(lo[1::2]), max(hi[1::2]) - camera.cy) / camera.fy)
+    room_hi, room_lo = (window.hi - window.origin).tolist(), (window.origin - window.lo).tolist()
+    inverse_depths = (1.0 / np.asarray(depths, dtype=float)).tolist()
+    LH = L * H
+
+    def gate(twist) -> bool:
+        twist = np.asarray(twist, dtype=float)
+        remainder = remainder_bound(camera, inverse_depths, region, twist.tolist(), H)
+        if remainder is None:
+            return False
+        hi, lo = room_hi, room_lo
+        if window.worst is not None:   # robust: the model error at both ends (convex in t too)
+            worst = np.broadcast_to(window.worst(twist, np.array([0.0, H])), (2, len(hi)))
+            if np.any(worst[0] >= np.minimum(hi, lo)):
+                return False
+            hi, lo = (np.subtract(hi, worst[1])).tolist(), (np.subtract(lo, worst[1])).tolist()
+        moved = (LH @ twist).tolist()
+        return all(m + e < h and e - m < g for m, e, h, g in zip(moved, remainder, hi, lo))
+    return gate
 
 
 def keep_inside(window: Window, first, solve: Callable, set_tightening: Callable):
@@ -165,4 +243,3 @@ def keep_inside(window: Window, first, solve: Callable, set_tightening: Callable
 def scaled_rate(rate: float, kappa: float) -> float:
     """The decrease κ·command still guarantees: ‖E + κ J d‖ ≤ (1 - κ) σ + κ λ σ (convexity)."""
     return 1.0 - kappa * (1.0 - rate) if kappa < 1.0 else rate
-

@@ -184,12 +184,10 @@ class RobustSocoController(SocoController):
     def _worst_case(self):
         """noise_px + R |D + v t|: the model error the robust (3.22) covers, along the motion (None when
         this tick is nominal; R is the hull of this tick's first solve)."""
-        def worst(twist, times):
-            if self._hull is None:
-                return 0.0
-            R, D, noise = self._hull
-            return noise + np.abs(D[None, :] + times[:, None] * twist[None, :]) @ R.T
-        return worst
+        if self._hull is None:
+            return None
+        R, D, noise = self._hull
+        return lambda twist, times: noise + np.abs(D[None, :] + times[:, None] * twist[None, :]) @ R.T
 
     def compute(self, m):
         self._rate = self._relaxed = self._hull = None

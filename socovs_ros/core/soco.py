@@ -48,8 +48,8 @@ from socovs_ros.core.errors import SingularOrientationError
 from socovs_ros.core.interaction import pixel_interaction_matrix, servo_interaction_matrix
 from socovs_ros.core.pose import pose_error, pose_jacobian, pose_vector
 from socovs_ros.core.servo import ControlOutput, ControlStatus, ServoMeasurement
-from socovs_ros.core.visibility import (Window, camera_points, joint_motions, keep_inside, twist_gate,
-                                        twist_motions)
+from socovs_ros.core.visibility import (PRE_TIGHTENING, Window, camera_points, joint_motions, keep_inside,
+                                        twist_gate, twist_motions)
 
 #: ‖[e_c; w e_s]‖ below this is "at the goal": zero twist, status 'ok'.
 CONVERGED_NORM = 1e-12
@@ -89,6 +89,7 @@ class SocoController(VisualServoController):
         self._problem = self._boxed = None
         self._box_bound = False               # the last joint-space tick needed the box rows
         self._tighten, self._kappa = None, 1.0     # core.visibility's (3.22) tightening, its scale-down
+        self._remainder = None                     # the last command's remainder bound (px)
         super().__init__(config, camera, robot)
 
     def compute(self, m: ServoMeasurement) -> ControlOutput:
@@ -114,7 +115,7 @@ class SocoController(VisualServoController):
         return self._weight
 
     def reset(self) -> None:
-        self._auto_alpha = None
+        self._auto_alpha = self._remainder = None
         self._problem = self._boxed = None
         self._box_bound = False
 
@@ -177,10 +178,10 @@ class SocoController(VisualServoController):
         data = self._tick_data(features, depths, pose)
         if data is None:
             return [0.0] * 6, 0
-        first = self._solve_tick(features, depths, *data)
         if self.config.image_bounds is None:
-            return first
+            return self._solve_tick(features, depths, *data)
         start = self._pending_motion()
+        first, tightened = self._first_solve(features, depths, data, start is None)
         window = self._window(features, depths, self.config.dt,
                               lambda twist, times: twist_motions(twist, times, start), start)
         if start is None:
@@ -189,8 +190,25 @@ class SocoController(VisualServoController):
                 pixel_interaction_matrix(self.camera, features, used)
             window.gate = twist_gate(window, L, used)
         twist, iterations, self._kappa = keep_inside(
-            window, first, lambda: self._solve_tick(features, depths, *data), self._set_tightening)
+            window, first, lambda: self._solve_tick(features, depths, *data), self._set_tightening, tightened)
+        self._remainder = window.remainder if self._kappa == 1.0 else None
         return twist.tolist(), iterations
+
+    def _first_solve(self, features, depths, data, predicted: bool):
+        """((twist, iterations), θ px): the tick's program with (3.22) tightened by θ = PRE_TIGHTENING
+        times the last command's remainder bound when `predicted` (core.visibility), else θ = 0; a
+        tightened program that fails is solved again untightened."""
+        theta = PRE_TIGHTENING * self._remainder if predicted and self._remainder else 0.0
+        if theta > 0.0:
+            full = np.full(2 * len(features), theta)
+            self._set_tightening(full, full)
+            try:
+                return self._solve_tick(features, depths, *data), theta
+            except ControlFailure:
+                pass
+            finally:
+                self._set_tightening(None, None)
+        return self._solve_tick(features, depths, *data), 0.0
 
     def _joint_command(self, m, features, depths, pose):
         """The base's joint-space tick, its q̇ kept visible along the arm's motion (core.visibility)."""
@@ -203,7 +221,7 @@ class SocoController(VisualServoController):
             outputs.append(super(SocoController, self)._joint_command(m, features, depths, pose))
             return outputs[-1].joint_velocities, outputs[-1].iterations
         window = self._window(features, depths, self.config.dt + self.joint_delay_s,
-                              lambda qdot, times: joint_motions(self.robot, q, qdot, times))
+                              joint_motions(self.robot, q))
         qdot, iterations, self._kappa = keep_inside(window, (out.joint_velocities, out.iterations), solve,
                                                     self._set_tightening)
         return ControlOutput(outputs[-1].twist * self._kappa, ControlStatus.OK, '', 0.0, int(iterations),

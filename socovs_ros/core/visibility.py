@@ -26,12 +26,15 @@ from socovs_ros.core.controllers import ControlFailure
 #: exact samples of the motion over the window a command acts (the simulator measures with 10 per tick)
 SAMPLES = 12
 #: the first, coarse check's samples: a command it finds inside (sag margin of its own spacing) is not
-#: sampled finely (most ticks: the check then costs a quarter)
-COARSE_SAMPLES = 3
+#: sampled finely (most ticks: the check then costs a sixth)
+COARSE_SAMPLES = 2
 #: the margin for the motion between two samples: this times h²/8 max|ü| (the chord-to-arc distance)
 SAG_SAFETY = 2.0
 #: pixels inside its bound a tightened coordinate is asked to end (the re-solve's own slack)
 SAFETY_PX = 0.01
+#: the next tick's first solve is tightened by this times the remainder bound of the last accepted
+#: command (camera space), so that its solution usually passes the cheap gate at once
+PRE_TIGHTENING = 1.25
 #: tighten-and-re-solve rounds before the command is scaled down
 ROUNDS = 3
 #: scale-down steps before the command is dropped (κ = 0)
@@ -90,13 +93,17 @@ def twist_motions(twist, times: np.ndarray, start: Optional[np.ndarray] = None) 
     return out if start is None else start @ out
 
 
-def joint_motions(robot, q: np.ndarray, qdot: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """(N, 4, 4): T(q)⁻¹ T(q + q̇ t), the camera's motion under a constant q̇ (forward kinematics)."""
+def joint_motions(robot, q: np.ndarray) -> Callable:
+    """motions(q̇, times) -> (N, 4, 4): T(q)⁻¹ T(q + q̇ t), the camera's motion under a constant q̇ from q
+    (forward kinematics; T(q)⁻¹ computed once)."""
     T0 = robot.forward(q)
     inverse = np.eye(4)
     inverse[:3, :3] = T0[:3, :3].T
     inverse[:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
-    return inverse @ np.array([robot.forward(q + qdot * t) for t in times.tolist()])
+
+    def motions(qdot, times):
+        return inverse @ np.array([robot.forward(q + qdot * t) for t in times.tolist()])
+    return motions
 
 
 def image_track(camera, points: np.ndarray, motions: np.ndarray) -> np.ndarray:
@@ -129,6 +136,7 @@ class Window:
                  features: Optional[np.ndarray] = None):
         self.camera, self.points, self.horizon = camera, points, horizon
         self.motions, self.worst, self.gate = motions, worst, None
+        self.remainder = None        # the gate's largest remainder bound (px) of the last command it saw
         if start is None and features is not None:       # the believed points project to the features
             origin = np.asarray(features, dtype=float).reshape(-1)
         else:
@@ -146,14 +154,16 @@ class Window:
         the command."""
         command = np.asarray(command, dtype=float) * fraction
         times = sample_times(self.horizon, samples)
-        track = image_track(self.camera, self.points, self.motions(command, times))
+        track = image_track(self.camera, self.points, self.motions(command, times[1:]))
         if not np.isfinite(track[0, 0]):
             return np.full((samples, track.shape[1], 2), np.inf)
+        track = np.vstack((self.origin, track))
         sag = SAG_SAFETY / 8.0 * np.abs(np.diff(track, 2, axis=0)).max(axis=0)
         worst = 0.0 if self.worst is None else self.worst(command, times[1:])
         out = np.empty((samples, track.shape[1], 2))
-        out[:, :, 0] = track[1:] + sag + worst - self.hi
-        out[:, :, 1] = self.lo - track[1:] + sag + worst
+        track = track[1:]
+        out[:, :, 0] = track + sag + worst - self.hi
+        out[:, :, 1] = self.lo - track + sag + worst
         return out
 
     def overshoot(self, command) -> np.ndarray:
@@ -199,6 +209,7 @@ def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray) -> Callable:
     def gate(twist) -> bool:
         twist = np.asarray(twist, dtype=float)
         remainder = remainder_bound(camera, inverse_depths, region, twist.tolist(), H)
+        window.remainder = None if remainder is None else max(remainder)
         if remainder is None:
             return False
         hi, lo = room_hi, room_lo
@@ -212,14 +223,14 @@ def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray) -> Callable:
     return gate
 
 
-def keep_inside(window: Window, first, solve: Callable, set_tightening: Callable):
+def keep_inside(window: Window, first, solve: Callable, set_tightening: Callable, tightened: float = 0.0):
     """(command, iterations, κ) with the exact motion of command inside `window` (module docstring).
 
-    first = (command, iterations) of the tick's program as solved; solve() -> (command, iterations)
-    solves it again after set_tightening(hi, lo) (px arrays, or None) tightened its (3.22). κ < 1: the
-    command was scaled down by κ."""
+    first = (command, iterations) of the tick's program as solved (with (3.22) tightened by `tightened`
+    px); solve() -> (command, iterations) solves it again after set_tightening(hi, lo) (px arrays, or
+    None) tightened its (3.22). κ < 1: the command was scaled down by κ."""
     command, iterations = np.asarray(first[0], dtype=float), first[1]
-    tight = np.zeros((len(window.hi), 2))
+    tight = np.full((len(window.hi), 2), float(tightened))
     try:
         for _ in range(ROUNDS):
             over = window.overshoot(command)

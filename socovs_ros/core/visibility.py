@@ -141,7 +141,8 @@ class Window:
             origin = np.asarray(features, dtype=float).reshape(-1)
         else:
             origin = image_track(camera, points, (np.eye(4) if start is None else start)[None])[0]
-        self.lo, self.hi = np.minimum(s_lo, origin), np.maximum(s_hi, origin)   # relaxed where outside
+        reach = 0.0 if worst is None else worst(np.zeros(6), np.zeros(1))[0]   # robust (camera): at t = 0
+        self.lo, self.hi = np.minimum(s_lo, origin - reach), np.maximum(s_hi, origin + reach)   # relaxed
         self.origin = origin
 
     def certainly_inside(self, command) -> bool:
@@ -215,7 +216,7 @@ def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray) -> Callable:
         hi, lo = room_hi, room_lo
         if window.worst is not None:   # robust: the model error at both ends (convex in t too)
             worst = np.broadcast_to(window.worst(twist, np.array([0.0, H])), (2, len(hi)))
-            if np.any(worst[0] >= np.minimum(hi, lo)):
+            if np.any(worst[0] > np.minimum(hi, lo)):
                 return False
             hi, lo = (np.subtract(hi, worst[1])).tolist(), (np.subtract(lo, worst[1])).tolist()
         moved = (LH @ twist).tolist()

@@ -171,6 +171,9 @@ class RobustSocoController(SocoController):
         pieces = delay_pieces(k, self._latency, self.config.dt, 0.0, self._latency)
         return [(self._history[j], seconds) for j, seconds in pieces if 0 <= j < k]
 
+    def _nominal_model(self) -> bool:
+        return self._uncertainty.model_free and self._latency <= 0.0
+
     def _pending_motion(self):
         """T_now_start: the exact motion of the pending commands (core.visibility starts from it)."""
         pieces = self._pending_pieces()

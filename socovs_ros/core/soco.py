@@ -181,7 +181,7 @@ class SocoController(VisualServoController):
         if self.config.image_bounds is None:
             return self._solve_tick(features, depths, *data)
         start = self._pending_motion()
-        first, tightened = self._first_solve(features, depths, data, start is None)
+        first, tightened = self._first_solve(features, depths, data, start is None and self._nominal_model())
         window = self._window(features, depths, self.config.dt,
                               lambda twist, times: twist_motions(twist, times, start), start)
         if start is None:
@@ -236,6 +236,11 @@ class SocoController(VisualServoController):
     def _set_tightening(self, hi, lo) -> None:
         """core.visibility's tightening of (3.22) for this tick's next solves (None: none)."""
         self._tighten = None if hi is None else (hi, lo)
+
+    def _nominal_model(self) -> bool:
+        """No model error is assumed (robust_soco: no uncertainty bounds, no latency): the next solve may
+        be pre-tightened (with bounds, pre-tightening a point at its worst-case bound would push it in)."""
+        return True
 
     def _pending_motion(self):
         """T_now_start: the camera's motion before this tick's command acts (robust_soco: the latency)."""

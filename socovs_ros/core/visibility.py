@@ -108,14 +108,22 @@ def joint_motions(robot, q: np.ndarray) -> Callable:
 
 def image_track(camera, points: np.ndarray, motions: np.ndarray) -> np.ndarray:
     """(N, 2n) pixels of the points seen from each pose T_start_now (inf where behind the camera)."""
-    local = (points[None, :, :] - motions[:, None, :3, 3]) @ motions[:, :3, :3]     # rows: Rᵀ (p - t)
-    z = local[:, :, 2]
-    if not np.all(z > 1e-9):
+    local = (points - motions[:, None, :3, 3]) @ motions[:, :3, :3]     # rows: Rᵀ (p - t)
+    z = local[:, :, 2:]
+    if z.min() <= 1e-9:
         return np.full((len(motions), 2 * points.shape[0]), np.inf)
-    uv = local[:, :, :2] / z[:, :, None]
-    uv *= (camera.fx, camera.fy)
-    uv += (camera.cx, camera.cy)
+    uv = local[:, :, :2] / z
+    uv *= _focal(camera.fx, camera.fy)
+    uv += _focal(camera.cx, camera.cy)
     return uv.reshape(len(motions), -1)
+
+
+@functools.lru_cache(maxsize=16)
+def _focal(a: float, b: float) -> np.ndarray:
+    """[a, b] as a read-only array (cached: (fx, fy), (cx, cy) of the tick's camera)."""
+    pair = np.array([a, b])
+    pair.flags.writeable = False
+    return pair
 
 
 @functools.lru_cache(maxsize=32)
@@ -141,8 +149,12 @@ class Window:
             origin = np.asarray(features, dtype=float).reshape(-1)
         else:
             origin = image_track(camera, points, (np.eye(4) if start is None else start)[None])[0]
-        reach = 0.0 if worst is None else worst(np.zeros(6), np.zeros(1))[0]   # robust (camera): at t = 0
-        self.lo, self.hi = np.minimum(s_lo, origin - reach), np.maximum(s_hi, origin + reach)   # relaxed
+        self.lo, self.hi = np.minimum(s_lo, origin), np.maximum(s_hi, origin)   # relaxed where outside
+        self.region = (self.lo.tolist(), self.hi.tolist())     # where the points stay (twist_gate)
+        if worst is not None:   # robust (camera): outside in the worst case at t = 0, the program's
+            reach = worst(np.zeros(6), np.zeros(1))[0]      # relaxed row governs alone (docs/visibility.md)
+            self.lo[origin - reach < s_lo] = -np.inf
+            self.hi[origin + reach > s_hi] = np.inf
         self.origin = origin
 
     def certainly_inside(self, command) -> bool:
@@ -155,16 +167,19 @@ class Window:
         the command."""
         command = np.asarray(command, dtype=float) * fraction
         times = sample_times(self.horizon, samples)
-        track = image_track(self.camera, self.points, self.motions(command, times[1:]))
-        if not np.isfinite(track[0, 0]):
-            return np.full((samples, track.shape[1], 2), np.inf)
-        track = np.vstack((self.origin, track))
-        sag = SAG_SAFETY / 8.0 * np.abs(np.diff(track, 2, axis=0)).max(axis=0)
-        worst = 0.0 if self.worst is None else self.worst(command, times[1:])
-        out = np.empty((samples, track.shape[1], 2))
-        track = track[1:]
-        out[:, :, 0] = track + sag + worst - self.hi
-        out[:, :, 1] = self.lo - track + sag + worst
+        moved = image_track(self.camera, self.points, self.motions(command, times[1:]))
+        if not np.isfinite(moved[0, 0]):
+            return np.full((samples, moved.shape[1], 2), np.inf)
+        track = np.concatenate((self.origin[None, :], moved))
+        margin = np.abs(track[2:] - 2.0 * track[1:-1] + track[:-2]).max(axis=0)
+        margin *= SAG_SAFETY / 8.0                          # the sag between samples
+        if self.worst is not None:
+            margin = margin + self.worst(command, times[1:])
+        out = np.empty((samples, moved.shape[1], 2))
+        np.add(moved, margin, out=out[:, :, 0])
+        out[:, :, 0] -= self.hi
+        np.subtract(margin, moved, out=out[:, :, 1])
+        out[:, :, 1] += self.lo
         return out
 
     def overshoot(self, command) -> np.ndarray:
@@ -200,7 +215,7 @@ def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray) -> Callable:
     every relaxed bound at both ends of the window; each side is convex in t, so it is inside throughout,
     and by continuation the points never reach the bounds' region, where the remainder bound holds."""
     camera, H = window.camera, window.horizon
-    lo, hi = window.lo.tolist(), window.hi.tolist()
+    lo, hi = window.region
     region = (max(camera.cx - min(lo[0::2]), max(hi[0::2]) - camera.cx) / camera.fx,
               max(camera.cy - min(lo[1::2]), max(hi[1::2]) - camera.cy) / camera.fy)
     room_hi, room_lo = (window.hi - window.origin).tolist(), (window.origin - window.lo).tolist()

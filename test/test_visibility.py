@@ -214,3 +214,21 @@ def test_keep_inside_scales_a_command_down_when_re_solving_does_not_help():
     for t in np.linspace(0.0, 0.1, 101)[1:]:
         seen = camera.project(points_in_frame(se3_exp(twist * t), points))
         assert _past_bounds(seen, (10.0, 10.0, 500.0, 500.0)) <= TOLERANCE_PX
+
+
+def test_the_twist_drift_bounds_the_change_of_the_arms_camera_twist():
+    """core.visibility.twist_drift (the joint-space gate's ‖v̇‖, ‖ω̇‖ under a constant q̇) against the
+    twist J(q + q̇ t) q̇ of the A255's kinematics: never exceeded (measured: at most 87% of it)."""
+    from socovs_ros.core.visibility import joint_reach, twist_drift
+    arm = load_scenario(f'{CASES}/a255_border_rot90.yaml').robot
+    robot, reach = arm.model, joint_reach(arm.model)
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        q = arm.initial_joints + rng.normal(0.0, 0.5, robot.n)
+        qdot = rng.normal(0.0, 1.0, robot.n) * rng.uniform(0.01, 2.0)
+        linear, angular = twist_drift(reach, qdot.tolist())
+        start = robot.camera_jacobian(q)[1] @ qdot
+        for t in (0.01, 0.05, 0.1):
+            change = robot.camera_jacobian(q + qdot * t)[1] @ qdot - start
+            assert np.linalg.norm(change[:3]) <= linear * t * (1.0 + 1e-9)
+            assert np.linalg.norm(change[3:]) <= angular * t * (1.0 + 1e-9)

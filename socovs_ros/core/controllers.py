@@ -59,6 +59,7 @@ class VisualServoController:
             raise ConfigError(f'robot: expected a RobotModel, got {type(robot).__name__}')
         self.camera, self.robot = camera, robot
         self.joint_delay_s = 0.0
+        self.jacobian: Optional[np.ndarray] = None    # joint space: J(q) of the last tick
         self.config = self._check_space(config.validate())
         self._apply_config()
         self.goal: Optional[ServoGoal] = None
@@ -157,7 +158,7 @@ class VisualServoController:
         """The joint-space tick: q̇ in this tick's joint box, and the camera twist J q̇ it produces."""
         robot, config = self.robot, self.config
         q = _joint_positions(m.joint_positions, robot)
-        J = robot.camera_jacobian(q, pose=False)[1]
+        J = self.jacobian = robot.camera_jacobian(q, pose=False)[1]
         sv = singular_values(J)
         if not sv[-1] > SINGULAR_JACOBIAN * sv[0]:
             raise ControlFailure(ControlStatus.SINGULAR_JACOBIAN, f'the camera Jacobian is singular at q = '

@@ -48,8 +48,8 @@ from socovs_ros.core.errors import SingularOrientationError
 from socovs_ros.core.interaction import pixel_interaction_matrix, servo_interaction_matrix
 from socovs_ros.core.pose import pose_error, pose_jacobian, pose_vector
 from socovs_ros.core.servo import ControlOutput, ControlStatus, ServoMeasurement
-from socovs_ros.core.visibility import (PRE_TIGHTENING, Window, camera_points, joint_motions, keep_inside,
-                                        twist_gate, twist_motions)
+from socovs_ros.core.visibility import (PRE_TIGHTENING, Window, camera_points, joint_motions, joint_reach,
+                                        keep_inside, twist_drift, twist_gate, twist_motions)
 
 #: ‖[e_c; w e_s]‖ below this is "at the goal": zero twist, status 'ok'.
 CONVERGED_NORM = 1e-12
@@ -181,7 +181,8 @@ class SocoController(VisualServoController):
         if self.config.image_bounds is None:
             return self._solve_tick(features, depths, *data)
         start = self._pending_motion()
-        first, tightened = self._first_solve(features, depths, data, start is None and self._nominal_model())
+        first, tightened = self._first_solve(lambda: self._solve_tick(features, depths, *data), len(features),
+                                             start is None and self._nominal_model())
         window = self._window(features, depths, self.config.dt,
                               lambda twist, times: twist_motions(twist, times, start), start)
         if start is None:
@@ -194,36 +195,44 @@ class SocoController(VisualServoController):
         self._remainder = window.remainder if self._kappa == 1.0 else None
         return twist.tolist(), iterations
 
-    def _first_solve(self, features, depths, data, predicted: bool):
-        """((twist, iterations), θ px): the tick's program with (3.22) tightened by θ = PRE_TIGHTENING
-        times the last command's remainder bound when `predicted` (core.visibility), else θ = 0; a
-        tightened program that fails is solved again untightened."""
+    def _first_solve(self, solve, n_points: int, predicted: bool):
+        """(solve(), θ px): the tick's program with (3.22) tightened by θ = PRE_TIGHTENING times the last
+        command's remainder bound when `predicted` (core.visibility), else θ = 0; a tightened program
+        that fails is solved again untightened."""
         theta = PRE_TIGHTENING * self._remainder if predicted and self._remainder else 0.0
         if theta > 0.0:
-            full = np.full(2 * len(features), theta)
+            full = np.full(2 * n_points, theta)
             self._set_tightening(full, full)
             try:
-                return self._solve_tick(features, depths, *data), theta
+                return solve(), theta
             except ControlFailure:
                 pass
             finally:
                 self._set_tightening(None, None)
-        return self._solve_tick(features, depths, *data), 0.0
+        return solve(), 0.0
 
     def _joint_command(self, m, features, depths, pose):
-        """The base's joint-space tick, its q̇ kept visible along the arm's motion (core.visibility)."""
-        out = super()._joint_command(m, features, depths, pose)
+        """The base's joint-space tick, its q̇ kept visible along the arm's motion (core.visibility; the
+        cheap gate with the twist's change bounded by core.visibility.twist_drift on a revolute chain)."""
         if self.config.image_bounds is None:
-            return out
-        q, outputs = np.asarray(m.joint_positions, dtype=float), [out]
+            return super()._joint_command(m, features, depths, pose)
+        outputs = []
 
         def solve():
             outputs.append(super(SocoController, self)._joint_command(m, features, depths, pose))
             return outputs[-1].joint_velocities, outputs[-1].iterations
+        first, tightened = self._first_solve(solve, len(features), self._nominal_model())
+        q = np.asarray(m.joint_positions, dtype=float)
         window = self._window(features, depths, self.config.dt + self.joint_delay_s,
                               joint_motions(self.robot, q))
-        qdot, iterations, self._kappa = keep_inside(window, (out.joint_velocities, out.iterations), solve,
-                                                    self._set_tightening)
+        reach = joint_reach(self.robot)
+        if reach is not None:
+            used = self._goal_depths if depths is None else depths
+            J = self.jacobian
+            window.gate = twist_gate(window, pixel_interaction_matrix(self.camera, features, used), used,
+                                     lambda qdot: J @ qdot, lambda qdot: twist_drift(reach, qdot.tolist()))
+        qdot, iterations, self._kappa = keep_inside(window, first, solve, self._set_tightening, tightened)
+        self._remainder = window.remainder if self._kappa == 1.0 else None
         return ControlOutput(outputs[-1].twist * self._kappa, ControlStatus.OK, '', 0.0, int(iterations),
                              qdot)
 

@@ -41,28 +41,57 @@ ROUNDS = 3
 SCALE_STEPS = 6
 
 
-def remainder_bound(camera, inverse_depths: list, region, twist, horizon: float) -> Optional[list]:
-    """[|u|, |v| per point] px with |s(t) - s - L ξ t| ≤ this · t²/H² for t ≤ H = horizon under a constant
-    twist ξ, or None when the bound's condition fails (docs/visibility.md: second order in ρ‖v‖ and ‖ω‖,
-    valid while the points stay in `region` = (X, Y), |x| ≤ X, |y| ≤ Y, within twice their inverse depth)."""
+def remainder_bound(camera, inverse_depths: list, region, twist, horizon: float,
+                    drift=(0.0, 0.0)) -> Optional[list]:
+    """[|u|, |v| per point] px with |s(t) - s - L ξ t| ≤ this · t²/H² for t ≤ H = horizon, the twist ξ(t)
+    starting at `twist` and changing at most at drift = (‖v̇‖, ‖ω̇‖) (0: constant), or None when the
+    bound's condition fails (docs/visibility.md: second order in ρ‖v‖ and ‖ω‖, valid while the points
+    stay in `region` = (X, Y), |x| ≤ X, |y| ≤ Y, and within twice their inverse depth)."""
     X, Y = region
     r = math.hypot(X, Y)
     vx, vy, vz, wx, wy, wz = twist
-    speed, b = math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(wx * wx + wy * wy + wz * wz)
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz) + drift[0] * horizon     # ‖v(t)‖, ‖ω(t)‖ on [0, H]
+    b = math.sqrt(wx * wx + wy * wy + wz * wz) + drift[1] * horizon
     if (2.0 * max(inverse_depths) * speed + r * b) * horizon > math.log(2.0):
         return None
     sx, sy = math.sqrt(1.0 + X * X), math.sqrt(1.0 + Y * Y)
-    bx = math.sqrt((X * Y) ** 2 + (1.0 + X * X) ** 2 + Y * Y) * b
-    by = math.sqrt((1.0 + Y * Y) ** 2 + (X * Y) ** 2 + X * X) * b
+    ux = math.sqrt((X * Y) ** 2 + (1.0 + X * X) ** 2 + Y * Y)                # |L_x ω| ≤ ux ‖ω‖
+    uy = math.sqrt((1.0 + Y * Y) ** 2 + (X * Y) ** 2 + X * X)
     cx, cy = math.sqrt(Y * Y + 4.0 * X * X) * b, math.sqrt(X * X + 4.0 * Y * Y) * b
     half = 0.5 * horizon * horizon
     out = []
     for rho in inverse_depths:
-        a = 2.0 * rho * speed                      # P ‖v‖ with P = 2ρ
-        Ax, Ay = sx * a + bx, sy * a + by          # |ẋ| ≤ Ax, |ẏ| ≤ Ay
-        out.append(half * camera.fx * ((a + r * b) * sx * a + Ax * (a + cx) + Ay * sx * b))   # |ẍ| ≤ Qx
-        out.append(half * camera.fy * ((a + r * b) * sy * a + Ay * (a + cy) + Ax * sy * b))   # |ÿ| ≤ Qy
+        a, a_dot = 2.0 * rho * speed, 2.0 * rho * drift[0]          # P ‖v‖, P ‖v̇‖ with P = 2ρ
+        Ax, Ay = sx * a + ux * b, sy * a + uy * b                   # |ẋ| ≤ Ax, |ẏ| ≤ Ay
+        # |ẍ| ≤ Qx (the points' motion) + |L_x ξ̇| (the twist's change)
+        out.append(half * camera.fx * ((a + r * b) * sx * a + Ax * (a + cx) + Ay * sx * b
+                                       + sx * a_dot + ux * drift[1]))
+        out.append(half * camera.fy * ((a + r * b) * sy * a + Ay * (a + cy) + Ax * sy * b
+                                       + sy * a_dot + uy * drift[1]))
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def joint_reach(robot) -> Optional[tuple]:
+    """D_i: a bound on the distance from joint i's axis to the tool (camera) origin over every q, the sum
+    of the fixed translations after it; None for a chain with a prismatic joint (not bounded so)."""
+    if any(joint.kind != 'revolute' for joint in robot.joints):
+        return None
+    lengths = [float(np.linalg.norm(T[:3, 3])) for T in robot.origins]
+    return tuple(sum(lengths[i + 1:]) for i in range(robot.n))
+
+
+def twist_drift(reach: tuple, qdot) -> tuple:
+    """(‖v̇‖, ‖ω̇‖) bounds of the tool twist J(q) q̇ under a constant q̇ (revolute chain): ξ̇ is the sum
+    over i < j of q̇_i q̇_j times a Lie bracket of the body-Jacobian columns J_j, J_i, whose ω parts are
+    unit and v parts at most D_i, D_j long: ‖[J_j, J_i]‖ ≤ (D_i + D_j, 1)."""
+    speeds = [abs(v) for v in qdot]
+    linear = angular = 0.0
+    for i, (si, di) in enumerate(zip(speeds, reach)):
+        for sj, dj in zip(speeds[i + 1:], reach[i + 1:]):
+            linear += si * sj * (di + dj)
+            angular += si * sj
+    return linear, angular
 
 
 def camera_points(camera, features: np.ndarray, depths: np.ndarray) -> np.ndarray:
@@ -95,14 +124,16 @@ def twist_motions(twist, times: np.ndarray, start: Optional[np.ndarray] = None) 
 
 def joint_motions(robot, q: np.ndarray) -> Callable:
     """motions(q̇, times) -> (N, 4, 4): T(q)⁻¹ T(q + q̇ t), the camera's motion under a constant q̇ from q
-    (forward kinematics; T(q)⁻¹ computed once)."""
-    T0 = robot.forward(q)
-    inverse = np.eye(4)
-    inverse[:3, :3] = T0[:3, :3].T
-    inverse[:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
+    (forward kinematics; T(q)⁻¹ computed once, at the first call)."""
+    inverse = []
 
     def motions(qdot, times):
-        return inverse @ np.array([robot.forward(q + qdot * t) for t in times.tolist()])
+        if not inverse:
+            T0 = robot.forward(q)
+            inverse.append(np.eye(4))
+            inverse[0][:3, :3] = T0[:3, :3].T
+            inverse[0][:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
+        return inverse[0] @ np.array([robot.forward(q + qdot * t) for t in times.tolist()])
     return motions
 
 
@@ -209,7 +240,7 @@ class Window:
         return kappa if self.first_exit(command, kappa) is None else 0.0
 
 
-def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray) -> Callable:
+def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray, twist_of=None, drift_of=None) -> Callable:
     """gate(twist) -> bool for a constant twist from the measurement (no pending motion): the linear
     prediction L ξ t plus `remainder_bound` (plus the robust model error at t = 0 and t = H) is inside
     every relaxed bound at both ends of the window; each side is convex in t, so it is inside throughout,
@@ -222,9 +253,10 @@ def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray) -> Callable:
     inverse_depths = (1.0 / np.asarray(depths, dtype=float)).tolist()
     LH = L * H
 
-    def gate(twist) -> bool:
-        twist = np.asarray(twist, dtype=float)
-        remainder = remainder_bound(camera, inverse_depths, region, twist.tolist(), H)
+    def gate(command) -> bool:
+        twist = np.asarray(command if twist_of is None else twist_of(command), dtype=float)
+        drift = (0.0, 0.0) if drift_of is None else drift_of(command)
+        remainder = remainder_bound(camera, inverse_depths, region, twist.tolist(), H, drift)
         window.remainder = None if remainder is None else max(remainder)
         if remainder is None:
             return False
@@ -246,6 +278,8 @@ def keep_inside(window: Window, first, solve: Callable, set_tightening: Callable
     px); solve() -> (command, iterations) solves it again after set_tightening(hi, lo) (px arrays, or
     None) tightened its (3.22). κ < 1: the command was scaled down by κ."""
     command, iterations = np.asarray(first[0], dtype=float), first[1]
+    if window.certainly_inside(command):
+        return command, iterations, 1.0
     tight = np.full((len(window.hi), 2), float(tightened))
     try:
         for _ in range(ROUNDS):

@@ -1,7 +1,10 @@
 """Visibility along the whole motion (issue #15, docs/visibility.md): the exact image motion of a command
 over the time it acts, and the check that tightens (3.22) or scales the command until it stays inside.
 
-(3.22) bounds the first-order prediction s + L d at the tick's end. A `Window` predicts the image points
+(3.22) bounds the first-order prediction s + L d at the tick's end. First a cheap gate (`twist_gate`)
+tries to prove the motion inside: the linear prediction plus a rigorous second-order bound on its
+remainder (`remainder_bound`; in joint space with the twist's change bounded by `twist_drift`). When it
+cannot, a `Window` predicts the image points
 of the believed model exactly instead: the points p_i = Z_i K⁻¹ [u_i, v_i, 1] of the measurement, moved by
 the rigid motion the command causes (camera space: exp(ξ t) of the constant twist after the pending
 commands; joint space: T(q)⁻¹ T(q + q̇ t) of the arm's kinematics), at SAMPLES times over the window the
@@ -33,7 +36,7 @@ SAG_SAFETY = 2.0
 #: pixels inside its bound a tightened coordinate is asked to end (the re-solve's own slack)
 SAFETY_PX = 0.01
 #: the next tick's first solve is tightened by this times the remainder bound of the last accepted
-#: command (camera space), so that its solution usually passes the cheap gate at once
+#: command (nominal ticks), so that its solution usually passes the cheap gate at once
 PRE_TIGHTENING = 1.25
 #: tighten-and-re-solve rounds before the command is scaled down
 ROUNDS = 3

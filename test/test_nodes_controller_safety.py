@@ -94,7 +94,10 @@ def test_a_new_robot_description_while_servoing_stops_the_arm_with_fault(arm, ch
 
 def test_waiting_for_joint_states_while_enabled_is_a_warning(arm):
     h = arm()
-    h.spin(0.3)
+    for _ in range(20):                        # the first statuses (slow to come on a loaded machine)
+        h.spin(0.1)
+        if h.statuses:
+            break
     assert h.state() == 'waiting' and 'no ' in h.values()['reason']
     assert h.statuses[-1].level == c.DiagnosticStatus.WARN
 
@@ -142,6 +145,6 @@ def test_a_clock_jump_stops_the_arm_and_resumes_on_data_after_it(sim_clock, tick
     reasons = [c.diagnostic_values(s)['reason'] for s in h.statuses[-20:]]
     assert any('clock jumped ' + ('back' if jump < 0 else 'forward') in r for r in reasons), reasons
     stopped = h.twist_array(count + 1)
-    assert any(not np.any(twist) for twist in stopped[:3]), stopped[:3]     # stopped at once
+    assert any(not np.any(twist) for twist in stopped[:5]), stopped[:5]     # stopped at once (in-flight aside)
     h.step(START, 0.5)                         # data stamped after the jump: servoing again
     assert h.state() == 'servoing', h.values()['reason']

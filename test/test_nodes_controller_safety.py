@@ -145,6 +145,6 @@ def test_a_clock_jump_stops_the_arm_and_resumes_on_data_after_it(sim_clock, tick
     reasons = [c.diagnostic_values(s)['reason'] for s in h.statuses[-20:]]
     assert any('clock jumped ' + ('back' if jump < 0 else 'forward') in r for r in reasons), reasons
     stopped = h.twist_array(count + 1)
-    assert any(not np.any(twist) for twist in stopped[:5]), stopped[:5]     # stopped at once (in-flight aside)
+    assert any(not np.any(twist) for twist in stopped[:5]), stopped[:5]     # stopped at once
     h.step(START, 0.5)                         # data stamped after the jump: servoing again
     assert h.state() == 'servoing', h.values()['reason']

@@ -16,7 +16,7 @@ CASES = Path(__file__).resolve().parents[1] / 'config' / 'cases'
 SIMULATION_CASES = ('case1_general', 'case2_rot90_border', 'case3_rot180', 'case4_rot180_border',
                     'case5_ibvs_local_minimum', 'case6_noncoplanar', 'case7_noisy_miscalibrated',
                     'case8_noisy_translation')
-#: (where, claim) of the claims docs/reproduction.md and the README report as not reproduced
+#: (where, claim) of the claims docs/reproduction.md reports as not reproduced
 NOT_REPRODUCED = {('Fig. 6 caption', 'PBVS image trajectories leave the field of view in Case 1'),
                   ('Experiment 3', 'IBVS retreats; SOCO and PBVS do not')}
 RUNS = Runs(CASES)

@@ -218,7 +218,7 @@ depends on the shoulder's lower limit (−10° here).
 ## Speed
 
 `python -m bench.run_all bench.bench_joint_space`: forward kinematics + camera Jacobian of the 5-joint
-chain, and the joint-space SOCO tick against the camera-space tick on the same measurements (see the
+chain, and the joint-space SOCO tick against the camera-space tick on the same measurements (see
 docs/benchmarks.md for the numbers).
 """
 

@@ -4,9 +4,7 @@ The launch file is run against stand-ins of launch and launch_ros that record wh
 parameters each node would get (files merged per node, the hand-eye file, the namespace) are checked
 as values, not only as text.
 """
-import ast
 import importlib.util
-import re
 import sys
 import types
 import xml.etree.ElementTree as ET
@@ -16,10 +14,11 @@ import numpy as np
 import pytest
 import yaml
 
+from socovs_ros.core.pose import transform_from_xyz_rpy_deg
 from socovs_ros.core.robot import RobotModel
 from socovs_ros.tools.calibrate_cli import hand_eye_yaml
 from socovs_ros.vision.hand_eye import HandEyeResult
-from socovs_ros.core.pose import transform_from_xyz_rpy_deg
+from test_launch_static import console_scripts
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'launch' / 'socovs_real.launch.py'
@@ -72,13 +71,6 @@ def launched(module, **arguments):
     context.update(arguments)
     opaque = [a for a in description.args[0] if 'function' in a.kwargs][0]
     return {n.kwargs['executable']: n.kwargs for n in opaque.kwargs['function'](context)}
-
-
-def console_scripts():
-    setup = ast.parse((ROOT / 'setup.py').read_text())
-    entries = [n.value for n in ast.walk(setup) if isinstance(n, ast.Constant) and isinstance(n.value, str)
-               and re.fullmatch(r'[\w-]+ = socovs_ros(\.\w+)+:main', n.value)]
-    return {e.split('=')[0].strip() for e in entries}
 
 
 def test_the_launch_declares_the_bring_up_arguments(launch_module):

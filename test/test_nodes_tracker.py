@@ -1,4 +1,6 @@
 """feature_tracker built in-process: features in target order with the image header, lost, bad input."""
+import time
+
 import numpy as np
 import pytest
 import rclpy
@@ -107,6 +109,17 @@ def test_features_in_target_order_with_the_image_header_and_the_target_pose(trac
     moved = T @ transform_from_xyz_rpy_deg([0.005, 0.0, 0.01], [0.0, 0.0, 1.0])
     h.send(T_target_camera=moved)
     assert h.statuses[-1].message == 'ok' and len(h.features) == 2
+
+
+def test_the_hint_counts_from_the_first_camera_info_not_from_the_node_start(tracker):
+    # a camera that comes up seconds after the tracker (a slow driver, a cold start in CI) must find the
+    # hint still valid: case 1's dots are identical, without it they stay 'ambiguous'
+    h = tracker(extra=[Parameter('prior_timeout', value=0.5)])
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        h.executor.spin_once(timeout_sec=0.05)
+    h.send(T_target_camera=SCENARIO.initial_pose)
+    assert h.statuses[-1].message == 'ok', c.diagnostic_values(h.statuses[-1])
 
 
 def test_a_dot_outside_the_image_is_lost_and_no_partial_features_are_published(tracker):

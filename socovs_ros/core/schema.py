@@ -135,8 +135,9 @@ TRACKER = (
          'while subscribed)', read_only=True),
     Spec('debug_image_rate', 5.0, 'at most this many ~/debug_image per second (Hz)', (0.1, 1000.0)),
     Spec('max_image_age', 0.5, 'images older than this (s, by header stamp) are dropped', (0.001, 60.0)),
-    Spec('prior_timeout', 2.0, 'the initial_pose_hint (after start-up) and the last good pose (after it was '
-         'measured) order the dots only this long (s); later the dots are detected from scratch',
+    Spec('prior_timeout', 2.0, 'the initial_pose_hint (after the first CameraInfo) and the last good pose '
+         '(after it was measured) order the dots only this long (s); later the dots are detected from '
+         'scratch',
          (0.0, 60.0)),
 )
 

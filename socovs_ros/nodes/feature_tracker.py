@@ -22,10 +22,10 @@ second: the frame with each found dot circled and numbered, the model reprojecte
 the status with its reason (vision.debug_view); view it in rqt_image_view or Foxglove.
 
 Reacquisition (`vision.session.TrackingSession`): the dots are ordered by a prior only while it is
-recent (`prior_timeout`): the `initial_pose_hint` for that long after start-up, the last good pose for
-that long after it was measured. After a restart or a longer loss the dots are detected from scratch
-(by size, for a target of distinct dot sizes; identical dots then stay 'ambiguous' rather than
-guessed).
+recent (`prior_timeout`): the `initial_pose_hint` for that long after the first CameraInfo, the last
+good pose for that long after it was measured. After a restart or a longer loss the dots are detected
+from scratch (by size, for a target of distinct dot sizes; identical dots then stay 'ambiguous' rather
+than guessed).
 """
 import math
 import sys
@@ -66,7 +66,6 @@ class FeatureTrackerNode(Node):
         self.target, _ = dot_target(fixed['scenario'], fixed['target_file'])
         hint = pose_parameter(fixed['initial_pose_hint'], 'initial_pose_hint')
         self.hint = None if hint is None else invert_transform(hint)      # T_camera_target
-        self.started = self._now()
         self.params = LiveParameters(self, [s for s in TRACKER if not s.read_only], dict, lambda values: None)
         self.camera_info = CameraInfoReader()
         self.tracker, self.session = None, None
@@ -98,7 +97,9 @@ class FeatureTrackerNode(Node):
             return
         if self.tracker is None:
             self.tracker = DotTracker(self.target, self.camera_info.camera)
-            self.session = TrackingSession(self.tracker, self.hint, self.started)
+            # the hint is valid for prior_timeout from the first calibration, not from the node's start:
+            # a camera driver (or the mock) that comes up seconds later must not find it expired
+            self.session = TrackingSession(self.tracker, self.hint, self._now())
         else:
             self.tracker.set_camera(self.camera_info.camera)
 

@@ -265,15 +265,20 @@ def test_a_redundant_seven_joint_arm_converges_too():
     assert max(np.abs(out.joint_velocities).max() for out in outputs) < 1.0
 
 
-def test_a_joint_delay_holds_the_position_limits_over_the_longer_time_the_command_acts():
-    # the same tick with the command held 0.1 s beyond Δt: q + q̇ (Δt + delay) stays inside the margin
+def test_a_latency_and_a_committed_drift_hold_the_position_limits_over_the_whole_motion():
+    # the same tick with the command held 0.1 s beyond Δt: q + q̇ (Δt + delay) stays inside the margin;
+    # with the arm still moving down 0.02 rad on the last command since q was measured, q + d + q̇Δt does
     robot = RobotModel.from_urdf(ROBOTS / 'crs_a255.urdf', 'base_link', 'tool0')
     q = np.array([0.0, robot.lower[1] + 0.05, -0.5, 0.5, 0.0])     # the shoulder 0.05 rad above its limit
     plain = joint_box(robot, q, 0.1, 0.02)
     delayed = joint_box(robot, q, 0.2, 0.02)
     assert plain[0][1] == pytest.approx(-0.3) and delayed[0][1] == pytest.approx(-0.15)
     controller = make_controller(ControllerConfig(space='joint', joint_limit_margin=0.02), CAMERA, robot)
-    controller.set_joint_delay(0.1)
-    assert controller.joint_delay_s == 0.1
-    with pytest.raises(ConfigError, match='joint delay'):
-        controller.set_joint_delay(-1.0)
+    drift = (np.array([0.0, -0.02, 0.0, 0.0, 0.0]), np.array([0.01, 0.0, 0.0, 0.0, 0.0]))
+    drifted = joint_box(robot, q, 0.1, 0.02, drift)
+    assert drifted[0][1] == pytest.approx(-0.1) and drifted[1][1] == plain[1][1]
+    assert drifted[1][0] == plain[1][0] and drifted[0][0] == plain[0][0]
+    controller.set_latency(0.1, drift)
+    assert controller.latency_s == 0.1 and controller.joint_drift is drift
+    with pytest.raises(ConfigError, match='latency_s'):
+        controller.set_latency(-1.0)

@@ -66,8 +66,9 @@ def test_joint_space_soco_through_ros_holds_the_joint_limits_and_the_image_bound
     margin = np.minimum(q - lower, upper - q)
     worst = names[margin.min(axis=0).argmin()]
     assert margin.min() > 0.0, f'{worst} left its range by {-margin.min():.4f} rad'
-    # the margin holds over the time a command is held (measured 0.0185 rad of 0.02; over Δt alone
-    # 0.008-0.014): what is left is the arm's motion between a joint state and the command using it
+    # the margin holds over the time a command is held, from the joint state moved by the commands sent
+    # since it was measured (measured 0.0195-0.0198 rad of 0.02, with 3 CPU burners too; 0.0146 under a
+    # CI load before that motion was counted): what is left is the hop from the controller to the arm
     assert margin.min() > scenario.controller.joint_limit_margin - JOINT_MARGIN_ALLOWANCE
     assert np.abs(qdot / speed).max() <= 1.0
     quotient = np.diff(q, axis=0) / np.diff(stamps)[:, None]

@@ -192,6 +192,20 @@ def test_joint_space_commands_the_model_joints_inside_their_speed_limits(arm):
     assert np.all(np.abs(d.command.values) <= session.robot.velocity + 1e-12)
 
 
+def test_the_joint_limits_count_the_motion_committed_since_the_joint_state_was_measured(arm):
+    # a joint state 50 ms old when the tick runs: the last command has moved the arm since, for 50 ms
+    session = joint_session(arm)
+    q, t, d = servo_arm(session, arm)
+    arm_measure(session, arm, q, t)
+    assert session.joint_positions(t - 0.05, q - d.command.values * 0.05, t) == ''
+    assert session.tick(t).state == ServoState.SERVOING
+    low, high = session.controller.joint_drift
+    step = d.command.values * 0.05
+    assert np.any(step != 0.0)
+    assert low == pytest.approx(np.minimum(step, 0.0), abs=1e-12)
+    assert high == pytest.approx(np.maximum(step, 0.0), abs=1e-12)
+
+
 @pytest.mark.parametrize('bad, words', [
     ('outside', 'outside its range'), ('jump', 'moved'), ('zeros', 'moved')])
 def test_implausible_joint_states_are_refused_and_stop_the_arm(arm, bad, words):

@@ -58,7 +58,7 @@ class VisualServoController:
         if robot is not None and not isinstance(robot, RobotModel):
             raise ConfigError(f'robot: expected a RobotModel, got {type(robot).__name__}')
         self.camera, self.robot = camera, robot
-        self.joint_delay_s = 0.0
+        self.latency_s, self.joint_drift = 0.0, None
         self.jacobian: Optional[np.ndarray] = None    # joint space: J(q) of the last tick
         self.config = self._check_space(config.validate())
         self._apply_config()
@@ -88,13 +88,21 @@ class VisualServoController:
     def reset(self) -> None:
         """Forget per-run state (auto-α, warm starts); the goal and config stay."""
 
-    def set_joint_delay(self, seconds: float) -> None:
-        """Joint space: a command acts this long beyond Δt (it is held until the next one arrives, which
-        answers a newer image); the position limits then hold over Δt + this (joint_box's horizon)."""
-        if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or \
-                not 0.0 <= seconds < math.inf:
-            raise ConfigError(f'joint delay: must be a finite number >= 0 (s), got {seconds!r}')
-        self.joint_delay_s = float(seconds)
+    def set_latency(self, latency_s: float, joint_drift=None) -> None:
+        """The next commands act latency_s beyond Δt (they are held until one answering a newer image
+        arrives): in joint space the position limits hold over Δt + latency_s, from q moved by anything
+        in joint_drift ((low, high) per joint: the motion committed since q was measured; None: none)."""
+        if isinstance(latency_s, bool) or not isinstance(latency_s, (int, float)) or \
+                not 0.0 <= latency_s < math.inf:
+            raise ConfigError(f'latency_s: must be a finite number >= 0 (s), got {latency_s!r}')
+        self.latency_s, self.joint_drift = float(latency_s), joint_drift
+
+    def record_stop(self) -> None:
+        """This tick the arm was commanded zero (or the fallback's command) instead of this one's."""
+
+    def error_cone_ratio(self, m: ServoMeasurement, twist) -> Optional[float]:
+        """‖e + L v Δt‖ / ‖e‖ of a twist, for a controller that bounds it (3.17); None otherwise."""
+        return None
 
     def update_config(self, config: ControllerConfig) -> None:
         """Live tuning: the new config takes effect at the next `compute()` (the method cannot change)."""
@@ -163,7 +171,8 @@ class VisualServoController:
         if not sv[-1] > SINGULAR_JACOBIAN * sv[0]:
             raise ControlFailure(ControlStatus.SINGULAR_JACOBIAN, f'the camera Jacobian is singular at q = '
                                  f'{np.round(q, 4).tolist()} (σ_min/σ_max = {sv[-1] / sv[0]:.1e})')
-        lower, upper = joint_box(robot, q, config.dt + self.joint_delay_s, config.joint_limit_margin)
+        lower, upper = joint_box(robot, q, config.dt + self.latency_s, config.joint_limit_margin,
+                                 self.joint_drift)
         qdot, iterations = self._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
         qdot = np.asarray(qdot, dtype=float).reshape(robot.n)
         if not _all_finite(qdot):

@@ -175,15 +175,17 @@ def scale_into_box(qdot: np.ndarray, limit: np.ndarray) -> np.ndarray:
     return qdot / ratio if ratio > 1.0 else qdot
 
 
-def joint_box(robot: RobotModel, q, dt: float, margin: float):
-    """(lower, upper) of q̇ this tick as float lists: the speed box merged with q_lo + margin ≤ q + q̇Δt ≤
-    q_hi - margin (Δt: how long the command acts: the tick, plus a delay when it is held longer). A
-    joint already beyond a margin may not move further out (that bound becomes 0) and
-    may move in."""
+def joint_box(robot: RobotModel, q, dt: float, margin: float, drift=None):
+    """(lower, upper) of q̇ this tick as float lists: the speed box merged with q_lo + margin ≤ q + d + q̇Δt
+    ≤ q_hi - margin (Δt: how long the command acts: the tick, plus a delay when it is held longer; d:
+    the motion already committed since q was measured, anywhere in drift = (low, high) per joint, 0 when
+    None). A joint already beyond a margin may not move further out (that bound becomes 0) and may
+    move in."""
+    low, high = (np.zeros(robot.n), np.zeros(robot.n)) if drift is None else drift
     lower, upper = [], []
-    for qi, lo, hi, speed in zip(_joint_vector(q, robot.n), *robot._limits):
-        upper.append(min(speed, max((hi - margin - qi) / dt, 0.0)))
-        lower.append(max(-speed, min((lo + margin - qi) / dt, 0.0)))
+    for qi, lo, hi, speed, d_lo, d_hi in zip(_joint_vector(q, robot.n), *robot._limits, low, high):
+        upper.append(min(speed, max((hi - margin - qi - d_hi) / dt, 0.0)))
+        lower.append(max(-speed, min((lo + margin - qi - d_lo) / dt, 0.0)))
     return lower, upper
 
 

@@ -145,11 +145,12 @@ class RobustSocoController(SocoController):
             self._robust_structure, self._robust, self._rated = structure, None, None
             self._robust_bound = False
 
-    def set_latency(self, latency_s: float) -> None:
+    def set_latency(self, latency_s: float, joint_drift=None) -> None:
         """The latency (s) of the next ticks' commands, instead of config.uncertainty.latency_s."""
         if isinstance(latency_s, bool) or not isinstance(latency_s, (int, float)) \
                 or not (0.0 <= latency_s < HISTORY * self.config.dt):
             raise ConfigError(f'latency_s: must be a number in [0, {HISTORY} dt), got {latency_s!r}')
+        super().set_latency(latency_s, joint_drift)
         self._latency = float(latency_s)
 
     def record_stop(self) -> None:

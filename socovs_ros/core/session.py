@@ -87,7 +87,7 @@ class ServoSession:
         self.rejected = {'measurement': '', 'joint_states': ''}
         self.clock, self.clock_jump = ClockWatch(), ''
         self.joint_gate: Optional[JointStateGate] = None
-        self.commands = deque(maxlen=COMMAND_HISTORY)     # joint space: (time, |q̇|) of the commands sent
+        self.commands = deque(maxlen=COMMAND_HISTORY)     # joint space: (time, q̇) of the commands sent
         self.last = TickRecord(camera_twist=np.zeros(6))
         self.changed = False                              # the last tick changed the state
         self._pending = {'features': None, 'pose': None}
@@ -302,11 +302,23 @@ class ServoSession:
         if not self.enabled:
             return np.full(self.robot.n, np.inf)
         speed, horizon = np.zeros(self.robot.n), since - self.settings.max_latency_s - self.settings.dt
-        for issued, magnitude in reversed(self.commands):
-            speed = np.maximum(speed, magnitude)
+        for issued, qdot in reversed(self.commands):
+            speed = np.maximum(speed, np.abs(qdot))
             if issued < horizon:
                 break          # the command acting at the start of the window is the last one needed
         return speed
+
+    def _joint_drift(self, now: float) -> Tuple[np.ndarray, np.ndarray]:
+        """(low, high) per joint of the motion committed since the joint state in use was measured: each
+        command sent since then for the time it acts until now, or zero instead (a watchdog or a stop)."""
+        low, high = np.zeros(self.robot.n), np.zeros(self.robot.n)
+        since, end = (now if self.joints is None else self.joints[0]), now
+        for issued, qdot in reversed(self.commands):
+            step = qdot * max(0.0, end - max(issued, since))
+            low, high, end = low + np.minimum(step, 0.0), high + np.maximum(step, 0.0), issued
+            if issued <= since:
+                break
+        return low, high
 
     def _watch_clock(self, now: float) -> None:
         jump = self.clock.step(now, self.settings.feature_timeout + 2.0 * self.settings.dt)
@@ -333,14 +345,13 @@ class ServoSession:
         previous = self.supervisor.state
         decision = self.supervisor.step(inputs, self._law(self.controller, now), fallback)
         self.changed = decision.state != previous
-        if decision.state != ServoState.SERVOING or decision.control_status != ControlStatus.OK:
-            record_stop = getattr(self.controller, 'record_stop', None)
-            if record_stop is not None:   # its latency prediction must know the arm got zero (or IBVS)
-                record_stop()
+        stopped = decision.state != ServoState.SERVOING or decision.control_status != ControlStatus.OK
+        if stopped and self.controller is not None:
+            self.controller.record_stop()   # its latency prediction must know the arm got zero (or IBVS)
         if inputs.errors is not None:
             self.last.errors = inputs.errors
         if self.space == 'joint' and decision.command.publish and self.robot is not None:
-            self.commands.append((now, np.abs(decision.command.values)))
+            self.commands.append((now, np.asarray(decision.command.values, dtype=float)))
         return decision
 
     def _inputs(self, now: float) -> TickInputs:
@@ -374,11 +385,8 @@ class ServoSession:
         (camera space: in the tool frame with a hand-eye)."""
         def law():
             m = self.measurement
-            latency = self._latency(m, now)
-            if self.space == 'joint':      # the joint limits hold over the time the command is held
-                controller.set_joint_delay(latency)
-            elif hasattr(controller, 'set_latency'):
-                controller.set_latency(latency)
+            drift = self._joint_drift(now) if self.space == 'joint' else None
+            controller.set_latency(self._latency(m, now), drift)
             depths = transform_points(m.T_camera_target, self.target_points)[:, 2]
             q = None if self.joints is None else self.joints[1]
             out = controller.compute(ServoMeasurement(m.features_px, depths,

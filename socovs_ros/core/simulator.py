@@ -264,8 +264,7 @@ class _Run:
         for k in range(1, MARGIN_SAMPLES + 1):   # q̇ is held over the tick: q(t) = q + q̇ t
             self._sample_margin(s.robot.camera_pose(q + self.joint_speeds[-1] * (k * s.dt / MARGIN_SAMPLES)))
         controller = self.session.controller
-        if servoing and self.decision.control_status == ControlStatus.OK and \
-                hasattr(controller, 'error_cone_ratio'):
+        if servoing and self.decision.control_status == ControlStatus.OK:
             ratio = controller.error_cone_ratio(self.measurement, self.twists[-1])
             if ratio is not None:
                 self.cone_ratios.append(ratio - self.config.error_reduction_rate)

@@ -223,7 +223,7 @@ class SocoController(VisualServoController):
             return outputs[-1].joint_velocities, outputs[-1].iterations
         first, tightened = self._first_solve(solve, len(features), self._nominal_model())
         q = np.asarray(m.joint_positions, dtype=float)
-        window = self._window(features, depths, self.config.dt + self.joint_delay_s,
+        window = self._window(features, depths, self.config.dt + self.latency_s,
                               joint_motions(self.robot, q))
         reach = joint_reach(self.robot)
         if reach is not None:

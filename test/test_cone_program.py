@@ -24,16 +24,25 @@ from socovs_ros.core.controllers import ControlFailure
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.tools.sim_cli import simulate
 
-MODEL = 'controller.uncertainty={focal_rel: 0.1, principal_px: 20.0, depth_rel: 0.2, noise_px: 1.0%s}'
-LIMITED = 'velocity_limits={linear: %g, angular: %g}'
+#: robust SOCO's model bounds (controller parameters); + LATENCY when the controller is told the latency
+MODEL = ['controller.uncertainty_focal_rel=0.1', 'controller.uncertainty_principal_px=20.0',
+         'controller.uncertainty_depth_rel=0.2', 'controller.uncertainty_noise_px=1.0']
+LATENCY = ['controller.uncertainty_latency_s=0.1']
+
+
+def limited(linear, angular):
+    """Overrides of the velocity box (3.23)."""
+    return [f'controller.linear_velocity_limit={linear}', f'controller.angular_velocity_limit={angular}']
+
+
 RUNS = [(case, []) for case in ('case1_general', 'case2_rot90_border', 'case3_rot180', 'case4_rot180_border',
                                 'case5_ibvs_local_minimum', 'case6_noncoplanar', 'case7_noisy_miscalibrated',
                                 'a255_exp1_translation', 'a255_exp2_pitch', 'a255_exp3_rot60',
                                 'a255_border_rot90', 'a255_border_rot90_far')]
-RUNS += [('case2_rot90_border', [MODEL % '', 'noise_px=1.0']),
-         ('case4_rot180_border', [MODEL % ', latency_s: 0.1', 'latency_s=0.1']),
-         ('case3_rot180', [LIMITED % (0.02, 0.1), 'controller.lambda=0.9']),
-         ('a255_exp3_rot60', [LIMITED % (0.01, 0.05), 'controller.lambda=0.95']),
+RUNS += [('case2_rot90_border', [*MODEL, 'noise_px=1.0']),
+         ('case4_rot180_border', [*MODEL, *LATENCY, 'latency_s=0.1']),
+         ('case3_rot180', [*limited(0.02, 0.1), 'controller.lambda=0.9']),
+         ('a255_exp3_rot60', [*limited(0.01, 0.05), 'controller.lambda=0.95']),
          ('a255_border_rot90', ['controller.lambda=0.9'])]
 MAX_STEPS = 250
 #: recorded ticks checked per variant (structure kind, reduced, status), evenly spaced over the runs

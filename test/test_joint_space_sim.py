@@ -126,7 +126,7 @@ def _scenario_with(tmp_path, text: str, name='bad.yaml') -> Path:
     (lambda s: s.replace('robot:', 'initial_pose: {xyz: [0, 0, 0.2], rpy_deg: [180, 0, 0]}\nrobot:'),
      'initial_pose: robot.initial_joints replaces it'),
     (lambda s: s.replace('  joint_limit_margin: 0.02', '  joint_limit_margin: -1'),
-     'robot.joint_limit_margin: must be >= 0'),
+     r'controller.joint_limit_margin: must lie in \[0, 1\]'),
     (lambda s: s.replace('space: joint', 'space: cartesian'),
      'controller.space: expected one of camera, joint'),
 ])
@@ -140,7 +140,7 @@ def test_a_malformed_robot_section_is_one_line_naming_the_field_and_exit_2(tmp_p
 
 
 def test_joint_space_without_a_robot_and_an_unsupported_urdf_are_refused(tmp_path):
-    no_robot = (CASES / 'exp3_rot60.yaml').read_text().replace('method: soco,', 'method: soco, space: joint,')
+    no_robot = (CASES / 'exp3_rot60.yaml').read_text().replace('  method: soco\n', '  method: soco\n  space: joint\n')
     (tmp_path / 'no_robot.yaml').write_text(no_robot)
     with pytest.raises(ConfigError, match='controller.space: joint space needs a robot: section'):
         load_scenario(tmp_path / 'no_robot.yaml')

@@ -13,7 +13,10 @@ from socovs_ros.core.pose import integrate_twist
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.tools.sim_cli import simulate
 
-MODEL = 'controller.uncertainty={focal_rel: 0.1, principal_px: 20.0, depth_rel: 0.2, noise_px: 1.0%s}'
+#: robust SOCO's model bounds (controller parameters); + LATENCY when the controller is told the latency
+MODEL = ['controller.uncertainty_focal_rel=0.1', 'controller.uncertainty_principal_px=20.0',
+         'controller.uncertainty_depth_rel=0.2', 'controller.uncertainty_noise_px=1.0']
+LATENCY = ['controller.uncertainty_latency_s=0.1']
 #: the errors of the true loop (scenario overrides); 'latency' also tells the controller the latency
 CONDITIONS = {
     'miscalibrated': ['controller_camera={fx: 900, fy: 1100, cx: 240, cy: 266}'],
@@ -27,7 +30,7 @@ CASES = ('case2_rot90_border', 'case4_rot180_border')
 def run(case, condition, robust):
     overrides = list(CONDITIONS[condition])
     if robust:
-        overrides.append(MODEL % (', latency_s: 0.1' if 'latency' in condition else ''))
+        overrides += MODEL + (LATENCY if 'latency' in condition else [])
     return simulate(load_scenario(f'config/cases/{case}.yaml', overrides)).metrics
 
 
@@ -47,8 +50,8 @@ def test_robust_soco_converges_with_every_error_at_once():
     # thresholds sized to the ±1 px noise, as in case 7 (the true state's jitter at the noise floor is
     # about 0.6 px with the miscalibration and the latency)
     overrides = CONDITIONS['miscalibrated'] + [
-        'noise_px=1.0', 'latency_s=0.1', MODEL % ', latency_s: 0.1',
-        'convergence={feature_px: 1.0, position_m: 0.002, rotation_deg: 0.2}']
+        'noise_px=1.0', 'latency_s=0.1', *MODEL, *LATENCY, 'controller.converged_feature_px=1.0',
+        'controller.converged_position_m=0.002', 'controller.converged_rotation_deg=0.2']
     for case in CASES:
         m = simulate(load_scenario(f'config/cases/{case}.yaml', overrides)).metrics
         assert m['status'] == 'converged' and m['visibility_violated'] is False, (case, m['status'])
@@ -78,7 +81,7 @@ def test_robust_soco_keeps_nominal_socos_paths_and_ticks_on_the_paper_cases(case
     ticks within 1.3x (the table 'The price of each bound' in docs/robustness.md)."""
     scenario = f'config/cases/{case}.yaml'
     nominal = simulate(load_scenario(scenario, [])).metrics
-    robust = simulate(load_scenario(scenario, [MODEL % ''])).metrics
+    robust = simulate(load_scenario(scenario, MODEL)).metrics
     print(f'{case}: ticks {robust["steps"]} / {nominal["steps"]}, camera path '
           f'{robust["camera_path_m"]:.4f} / {nominal["camera_path_m"]:.4f} m, image path '
           f'{robust["feature_path_px_mean"]:.1f} / {nominal["feature_path_px_mean"]:.1f} px')

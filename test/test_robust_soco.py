@@ -59,17 +59,21 @@ def test_the_uncertainty_fields_are_validated_by_name():
 
 
 def test_the_scenario_sets_the_uncertainty_and_names_a_bad_key(tmp_path):
+    # the controller node's uncertainty_* parameters, by the same names and ranges in a scenario
     case = 'config/cases/case2_rot90_border.yaml'
-    scenario = load_scenario(case, ['controller.uncertainty.focal_rel=0.1',
-                                    'controller.uncertainty.noise_px=1'])
+    scenario = load_scenario(case, ['controller.uncertainty_focal_rel=0.1',
+                                    'controller.uncertainty_noise_px=1'])
     assert scenario.controller.uncertainty == Uncertainty(focal_rel=0.1, noise_px=1.0)
     assert load_scenario(case).controller.uncertainty is None
-    with pytest.raises(ConfigError, match='controller.uncertainty: unknown key focal'):
-        load_scenario(case, ['controller.uncertainty.focal=0.1'])
-    with pytest.raises(ConfigError, match='controller.uncertainty.depth_rel: must be below 1'):
-        load_scenario(case, ['controller.uncertainty.depth_rel=1.0'])
-    with pytest.raises(ConfigError, match='controller.uncertainty.noise_px: must be >= 0'):
-        load_scenario(case, ['controller.uncertainty.noise_px=-1'])
+    with pytest.raises(ConfigError, match="controller.uncertainty_focal: unknown key; did you mean "
+                                          "'uncertainty_focal_rel'"):
+        load_scenario(case, ['controller.uncertainty_focal=0.1'])
+    with pytest.raises(ConfigError, match=r'controller.uncertainty_depth_rel: must lie in \[0, 0.5\]'):
+        load_scenario(case, ['controller.uncertainty_depth_rel=1.0'])
+    with pytest.raises(ConfigError, match=r'controller.uncertainty_noise_px: must lie in \[0, 20\]'):
+        load_scenario(case, ['controller.uncertainty_noise_px=-1'])
+    with pytest.raises(ConfigError, match='robust SOCO plans the camera twist only'):
+        load_scenario('config/cases/a255_exp3_rot60.yaml', ['controller.uncertainty_noise_px=1'])
 
 
 def test_the_interval_hull_contains_every_true_interaction_matrix():

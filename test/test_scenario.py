@@ -21,8 +21,7 @@ VALID = {
     'target_points': [[0.25, -0.25, 0.0], [0.25, 0.25, 0.0], [-0.25, 0.25, 0.0], [-0.25, -0.25, 0.0]],
     'desired_pose': {'xyz': [0.0, 0.0, -1.5], 'rpy_deg': [0.0, 0.0, 0.0]},
     'initial_pose': {'xyz': [0.1, 0.0, -2.0], 'rpy_deg': [0.0, 0.0, 30.0]},
-    'dt': 0.1,
-    'controller': {'method': 'soco', 'lambda': 0.99, 'alpha': 'auto', 'gain': 0.125},
+    'controller': {'method': 'soco', 'rate_hz': 10.0, 'lambda': 0.99, 'alpha': -1.0, 'gain': 0.125},
 }
 
 
@@ -80,9 +79,9 @@ def test_experimental_initial_pose_is_expressed_in_the_desired_camera_frame():
 def test_overrides_use_yaml_scalars_and_reach_the_controller(tmp_path):
     path = write(tmp_path, VALID)
     s = load_scenario(path, ['controller.lambda=0.95', 'controller.alpha=10', 'noise_px=1e-1',
-                             'velocity_limits.linear=0.5',
+                             'controller.linear_velocity_limit=0.5',
                              'controller.axis_mask=[true,true,true,false,false,true]',
-                             'image_bounds={min: [10, 10], max: [500, 500]}'])
+                             'controller.image_bounds=[10, 10, 500, 500]'])
     assert s.controller.error_reduction_rate == 0.95 and s.controller.alpha == 10.0
     assert s.noise_px == pytest.approx(0.1)
     assert s.controller.linear_velocity_limit == 0.5 and s.controller.angular_velocity_limit is None
@@ -111,7 +110,7 @@ MALFORMED = [
     ('lambda above 1', lambda d: d['controller'].update({'lambda': 1.2}), 'controller.lambda'),
     ('lambda zero', lambda d: d['controller'].update({'lambda': 0.0}), 'controller.lambda'),
     ('lambda text', lambda d: d['controller'].update({'lambda': 'fast'}), 'controller.lambda'),
-    ('negative alpha', lambda d: d['controller'].update(alpha=-1.0), 'controller.alpha'),
+    ('negative alpha', lambda d: d['controller'].update(alpha=-2.0), 'controller.alpha'),
     ('unknown method', lambda d: d['controller'].update(method='magic'), 'controller.method'),
     ('bad axis mask', lambda d: d['controller'].update(axis_mask=[1, 1, 1]), 'controller.axis_mask'),
     ('bad depth mode', lambda d: d['controller'].update(depth_mode='deep'), 'controller.depth_mode'),
@@ -123,15 +122,23 @@ MALFORMED = [
      'behind the camera'),
     ('target outside the image', lambda d: d['initial_pose'].update(xyz=[2.0, 0.0, -1.5]), 'outside'),
     ('unknown top-level key', lambda d: d.update(colour='red'), 'colour'),
-    ('unknown controller key', lambda d: d['controller'].update(lamda=0.9), 'lamda'),
+    ('unknown controller key', lambda d: d['controller'].update(lamda=0.9), "did you mean 'lambda'"),
+    ('a node-only parameter', lambda d: d['controller'].update(feature_timeout=0.3),
+     'controller.feature_timeout: a node parameter that a scenario does not set'),
+    ('old bounds format', lambda d: d.update(image_bounds={'min': [10, 10], 'max': [500, 500]}),
+     'unknown key image_bounds'),
     ('unknown camera key', lambda d: d['camera'].update(skew=0.0), 'skew'),
-    ('negative dt', lambda d: d.update(dt=-0.1), 'dt'),
+    ('negative rate', lambda d: d['controller'].update(rate_hz=-10.0), 'controller.rate_hz'),
     ('fractional max_steps', lambda d: d.update(max_steps=10.5), 'max_steps'),
     ('negative noise', lambda d: d.update(noise_px=-1.0), 'noise_px'),
-    ('inverted bounds', lambda d: d.update(image_bounds={'min': [500, 10], 'max': [10, 500]}),
-     'image_bounds'),
-    ('zero velocity limit', lambda d: d.update(velocity_limits={'linear': 0.0}), 'velocity_limits.linear'),
-    ('bad convergence', lambda d: d.update(convergence={'feature_px': 0}), 'convergence.feature_px'),
+    ('inverted bounds', lambda d: d['controller'].update(image_bounds=[500, 10, 10, 500]),
+     'controller.image_bounds'),
+    ('bounds outside the image', lambda d: d['controller'].update(image_bounds=[10, 10, 600, 500]),
+     'controller.image_bounds'),
+    ('zero velocity limit', lambda d: d['controller'].update(linear_velocity_limit=0.0),
+     'controller.linear_velocity_limit'),
+    ('bad convergence', lambda d: d['controller'].update(converged_feature_px=0),
+     'controller.converged_feature_px'),
     ('dot sizes per point', lambda d: d.update(target={'dot_diameters': [0.01, 0.02]}),
      'target.dot_diameters'),
     ('bad polarity', lambda d: d.update(target={'polarity': 'grey'}), 'target.polarity'),
@@ -157,7 +164,8 @@ def test_unparsable_file_gives_one_line(tmp_path, text, field):
 
 
 @pytest.mark.parametrize('override, field', [('controller.lambda', 'key=value'),
-                                             ('dt.sub=1', 'dt is not a mapping'),
+                                             ('controller.lambda.sub=1',
+                                              'controller.lambda is not a mapping'),
                                              ('controller.lambda=1.5', 'controller.lambda')])
 def test_bad_override_names_it(tmp_path, override, field):
     with pytest.raises(ConfigError, match=field):

@@ -93,8 +93,8 @@ def test_the_cli_writes_the_table_plot_and_doc_block(tmp_path, capsys):
     (('tasks: 1000', 'tasks: 0'), 'tasks: expected an integer >= 1'),
     (('rotation_deg: 180', 'rotation_deg: -5'), 'draw.rotation_deg: must be >= 0.0'),
     (('noise_px: [0.0, 1.0]', 'noise_px: [1.0, 0.0]'), 'draw.noise_px: expected [low, high]'),
-    (('focal_rel: 0.1, principal', 'focal_rel: 1.5, principal'),
-     'methods.robust SOCO: controller.uncertainty'),
+    (('uncertainty_focal_rel: 0.1', 'uncertainty_focal_rel: 1.5'),
+     'methods.robust SOCO: controller.uncertainty_focal_rel: must lie in'),
     (('tilt_deg: 8', 'tilts: 8'), 'draw: unknown key tilts'),
 ])
 def test_a_bad_spec_is_one_line_naming_the_field_and_exit_2(tmp_path, capsys, edit, message):

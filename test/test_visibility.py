@@ -130,8 +130,8 @@ def test_robust_soco_with_latency_keeps_the_exact_motion_inside():
     assert worst <= TOLERANCE_PX
 
 
-SLOW_ARM = ['velocity_limits.linear=0.05', 'velocity_limits.angular=0.5']
-BOUNDS_5PX = ['image_bounds.min=[5,5]', 'image_bounds.max=[507,507]']
+SLOW_ARM = ['controller.linear_velocity_limit=0.05', 'controller.angular_velocity_limit=0.5']
+BOUNDS_5PX = ['controller.image_bounds=[5,5,507,507]']
 SIM_CASES = [
     ('a255_border_rot90', ['controller.lambda=0.8'] + SLOW_ARM),
     ('a255_border_rot90', ['controller.lambda=0.6']),

@@ -14,8 +14,11 @@ from socovs_ros.tools.sim_cli import simulate
 
 CASES = sorted(Path(__file__).resolve().parent.parent.glob('config/cases/*.yaml'))
 LAMBDAS = (0.99, 0.95, 0.9, 0.8, 0.6, 0.4)
-LIMITS = {'none': [], '0.05 m/s, 0.5 rad/s': ['velocity_limits.linear=0.05', 'velocity_limits.angular=0.5'],
-          '0.5 m/s, 1 rad/s': ['velocity_limits.linear=0.5', 'velocity_limits.angular=1.0']}
+#: the velocity boxes (3.23) of the grid: none, the node's default limits, and ten times as fast
+LIMIT_VALUES = {'none': (), '0.05 m/s, 0.5 rad/s': (0.05, 0.5), '0.5 m/s, 1 rad/s': (0.5, 1.0)}
+LIMITS = {name: [f'controller.{key}={value}' for key, value in
+                 zip(('linear_velocity_limit', 'angular_velocity_limit'), values)]
+          for name, values in LIMIT_VALUES.items()}
 #: a run's margin below this counts as outside (issue #15: 0 runs below -0.01 px)
 TOLERANCE_PX = -0.01
 

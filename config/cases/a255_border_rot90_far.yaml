@@ -15,15 +15,22 @@ robot:
   hand_eye: {xyz: [0.0, 0.0, 0.05], rpy_deg: [0.0, 0.0, 0.0]}
   target_in_base: {xyz: [0.45, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}
   initial_joints: [0.0, 0.19499, 0.46676, 0.38544, 0.0]
-  joint_limit_margin: 0.02
-dt: 0.1
 max_steps: 3000
 noise_px: 0.0
 seed: 0
-image_bounds: {min: [10.0, 10.0], max: [630.0, 470.0]}
-convergence: {feature_px: 0.5, position_m: 0.0005, rotation_deg: 0.1}
-controller: {method: soco, space: joint, lambda: 0.99, alpha: auto, gain: 0.125,
-             axis_mask: [true, true, true, true, false, true]}   # the mask: camera space only
+controller:   # the controller node's parameters, by their names (docs/parameters.md)
+  method: soco
+  space: joint
+  rate_hz: 10.0   # Δt = 0.1 s
+  lambda: 0.99
+  gain: 0.125
+  alpha: -1.0
+  axis_mask: [true, true, true, true, false, true]   # the mask: camera space only
+  image_bounds: [10.0, 10.0, 630.0, 470.0]
+  converged_feature_px: 0.5
+  converged_position_m: 0.0005
+  converged_rotation_deg: 0.1
+  joint_limit_margin: 0.02
 # 4 mm dots: 19 px at the start, so the dot nearest the lower edge is whole (8 mm dots, 37 px wide, were cut
 # by the image edge and the tracker rightly reported them lost: the loop through ROS never started).
 target: {dot_diameter: 0.004, polarity: dark_on_light}

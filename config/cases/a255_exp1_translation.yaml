@@ -17,12 +17,19 @@ robot:
   hand_eye: {xyz: [0.0, 0.0, 0.05], rpy_deg: [0.0, 0.0, 0.0]}
   target_in_base: {xyz: [0.35, 0.0, 0.0], rpy_deg: [0.3430, 3.0527, 90.6600]}
   initial_joints: [-0.04151, 0.51794, 0.01303, 1.03983, 1.54179]
-  joint_limit_margin: 0.02
-dt: 0.2
 max_steps: 3000
 noise_px: 0.0
 seed: 0
-convergence: {feature_px: 0.5, position_m: 0.0005, rotation_deg: 0.1}
-controller: {method: soco, space: joint, lambda: 0.975, alpha: auto, gain: 0.075,
-             axis_mask: [true, true, true, true, false, true]}   # the mask: camera space only
+controller:   # the controller node's parameters, by their names (docs/parameters.md)
+  method: soco
+  space: joint
+  rate_hz: 5.0   # Δt = 0.2 s
+  lambda: 0.975
+  gain: 0.075
+  alpha: -1.0
+  axis_mask: [true, true, true, true, false, true]   # the mask: camera space only
+  converged_feature_px: 0.5
+  converged_position_m: 0.0005
+  converged_rotation_deg: 0.1
+  joint_limit_margin: 0.02
 target: {dot_diameters: [0.0035, 0.004, 0.0045, 0.005], polarity: dark_on_light}

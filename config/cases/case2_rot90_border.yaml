@@ -16,11 +16,17 @@ camera: {width: 512, height: 512, fx: 1000.0, fy: 1000.0, cx: 256.0, cy: 256.0}
 target_points: [[0.25, -0.25, 0.0], [0.25, 0.25, 0.0], [-0.25, 0.25, 0.0], [-0.25, -0.25, 0.0]]
 desired_pose: {xyz: [0.001, 0.001, -1.025], rpy_deg: [0.0, 0.0, 0.0]}
 initial_pose: {xyz: [-0.001, 0.001, -1.025], rpy_deg: [0.0, 0.0, 90.0]}
-dt: 0.1
 max_steps: 3000
 noise_px: 0.0
 seed: 0
-image_bounds: {min: [10.0, 10.0], max: [500.0, 500.0]}
-convergence: {feature_px: 0.5, position_m: 0.001, rotation_deg: 0.1}
-controller: {method: soco, lambda: 0.99, alpha: auto, gain: 0.125}
+controller:   # the controller node's parameters, by their names (docs/parameters.md)
+  method: soco
+  rate_hz: 10.0   # Δt = 0.1 s
+  lambda: 0.99
+  gain: 0.125
+  alpha: -1.0
+  image_bounds: [10.0, 10.0, 500.0, 500.0]
+  converged_feature_px: 0.5
+  converged_position_m: 0.001
+  converged_rotation_deg: 0.1
 target: {dot_diameter: 0.010, polarity: dark_on_light}

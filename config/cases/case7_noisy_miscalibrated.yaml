@@ -11,10 +11,16 @@ controller_camera: {fx: 850.0, fy: 1150.0, cx: 230.0, cy: 276.0}
 target_points: [[0.25, -0.25, 0.0], [0.25, 0.25, 0.0], [-0.25, 0.25, 0.0], [-0.25, -0.25, 0.0]]
 desired_pose: {xyz: [0.0, 0.0, -1.5], rpy_deg: [0.0, 0.0, 0.0]}
 initial_pose: {xyz: [-0.4, 0.0, -2.1], rpy_deg: [8.0, 6.0, 70.0]}
-dt: 0.1
 max_steps: 6000
 noise_px: 2.0
 seed: 0
-convergence: {feature_px: 2.0, position_m: 0.02, rotation_deg: 1.0}
-controller: {method: soco, lambda: 0.99, alpha: auto, gain: 0.125}
+controller:   # the controller node's parameters, by their names (docs/parameters.md)
+  method: soco
+  rate_hz: 10.0   # Δt = 0.1 s
+  lambda: 0.99
+  gain: 0.125
+  alpha: -1.0
+  converged_feature_px: 2.0
+  converged_position_m: 0.02
+  converged_rotation_deg: 1.0
 target: {dot_diameter: 0.03, polarity: dark_on_light}

@@ -14,11 +14,17 @@ camera: {width: 640, height: 480, fx: 1395.92, fy: 1397.88, cx: 296.54, cy: 266.
 target_points: [[0.015, 0.015, 0.0], [0.015, -0.015, 0.0], [-0.015, -0.015, 0.0], [-0.015, 0.015, 0.0]]
 desired_pose: {xyz: [-0.0142, -0.00848, 0.17982], rpy_deg: [179.73, -3.06, -1.36]}
 initial_pose_in_desired: {xyz: [-0.010, -0.015, -0.065], rpy_deg: [0.0, 0.0, 0.0]}
-dt: 0.2
 max_steps: 3000
 noise_px: 0.0
 seed: 0
-convergence: {feature_px: 0.5, position_m: 0.0005, rotation_deg: 0.1}
-controller: {method: soco, lambda: 0.975, alpha: auto, gain: 0.075}
+controller:   # the controller node's parameters, by their names (docs/parameters.md)
+  method: soco
+  rate_hz: 5.0   # Δt = 0.2 s
+  lambda: 0.975
+  gain: 0.075
+  alpha: -1.0
+  converged_feature_px: 0.5
+  converged_position_m: 0.0005
+  converged_rotation_deg: 0.1
 # four dots of slightly different sizes (3.5-5 mm: about 27-39 px across at 0.18 m), black on white
 target: {dot_diameters: [0.0035, 0.004, 0.0045, 0.005], polarity: dark_on_light}

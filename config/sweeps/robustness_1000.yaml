@@ -15,9 +15,8 @@ max_steps: 600
 controller: {lambda: 0.95, gain: 0.125}
 methods:
   nominal SOCO: {method: soco}
-  robust SOCO:
-    method: soco
-    uncertainty: {focal_rel: 0.1, principal_px: 20.0, depth_rel: 0.2, noise_px: 1.0, latency_s: 0.033}
+  robust SOCO: {method: soco, uncertainty_focal_rel: 0.1, uncertainty_principal_px: 20.0,
+                uncertainty_depth_rel: 0.2, uncertainty_noise_px: 1.0, uncertainty_latency_s: 0.033}
   IBVS: {method: ibvs}
   PBVS: {method: pbvs}
 draw:

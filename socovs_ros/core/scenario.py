@@ -19,26 +19,31 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 import yaml
 
-from socovs_ros.core.camera import PinholeCamera
+from socovs_ros.core.camera import PinholeCamera, check_image_bounds
 from socovs_ros.core.config_file import parse_yaml, read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import invert_transform, points_in_frame, transform_from_xyz_rpy_deg
 from socovs_ros.core.robot import RobotModel, joint_margins
+from socovs_ros.core.schema import ARRAY, CONTROLLER, check_value, nearest
 from socovs_ros.core.servo import ControllerConfig
-from socovs_ros.core.uncertainty import UNCERTAINTY_KEYS, Uncertainty
+from socovs_ros.core.settings import build_settings
+from socovs_ros.core.uncertainty import UNCERTAINTY_KEYS
 
 TOP_LEVEL_KEYS = ('name', 'camera', 'controller_camera', 'target_points', 'desired_pose', 'initial_pose',
-                  'initial_pose_in_desired', 'dt', 'max_steps', 'noise_px', 'seed', 'image_bounds',
-                  'velocity_limits', 'convergence', 'controller', 'target', 'latency_s', 'robot')
+                  'initial_pose_in_desired', 'max_steps', 'noise_px', 'seed', 'controller', 'target',
+                  'latency_s', 'robot')
 CAMERA_KEYS = ('width', 'height', 'fx', 'fy', 'cx', 'cy', 'distortion')
 BELIEF_KEYS = ('fx', 'fy', 'cx', 'cy', 'distortion')
-#: scenario key -> ControllerConfig field
-CONTROLLER_KEYS = {'method': 'method', 'lambda': 'error_reduction_rate', 'alpha': 'alpha', 'gain': 'gain',
-                   'feature_weight': 'feature_weight', 'depth_mode': 'depth_mode',
-                   'pbvs_rotation': 'pbvs_rotation', 'axis_mask': 'axis_mask', 'uncertainty': 'uncertainty',
-                   'space': 'space'}
-ROBOT_KEYS = ('model', 'base_link', 'tip_link', 'hand_eye', 'target_in_base', 'initial_joints',
-              'joint_limit_margin')
+#: The controller parameters (core.schema.CONTROLLER, same names, types and ranges) a scenario's
+#: `controller:` section may set: the law, its rate, bounds, limits and convergence thresholds.
+CONTROLLER_KEYS = ('method', 'rate_hz', 'lambda', 'gain', 'convergence_time_constant', 'alpha',
+                   'feature_weight', 'depth_mode', 'pbvs_rotation', 'image_bounds', 'linear_velocity_limit',
+                   'angular_velocity_limit', 'axis_mask', 'converged_feature_px', 'converged_position_m',
+                   'converged_rotation_deg', 'space', 'joint_limit_margin') + \
+    tuple(f'uncertainty_{key}' for key in UNCERTAINTY_KEYS)
+#: Where a scenario's defaults differ from the node's: a simulated arm has no velocity limit unless given.
+SIMULATION_DEFAULTS = {'linear_velocity_limit': None, 'angular_velocity_limit': None, 'max_latency_s': 0.0}
+ROBOT_KEYS = ('model', 'base_link', 'tip_link', 'hand_eye', 'target_in_base', 'initial_joints')
 POLARITIES = ('dark_on_light', 'light_on_dark')
 
 
@@ -88,6 +93,7 @@ class Scenario:
     target: Optional[dict] = None        # renderer hints (dot sizes, polarity), passed through
     latency_s: float = 0.0               # the true loop: a command acts from this long after its image
     robot: Optional[RobotSetup] = None   # the arm carrying the camera, if any
+    parameters: Optional[dict] = None    # the controller parameters in force (node names; None: no limit)
 
 
 def load_scenario(path, overrides: Sequence[str] = ()) -> Scenario:
@@ -137,21 +143,21 @@ def scenario_from_dict(data: dict, default_name: str = 'scenario', base_dir=None
     initial_pose = _initial_pose(data, desired_pose) if robot is None else _robot_start(data, robot)
     _check_in_view(points, desired_pose, camera, 'desired_pose')
     _check_in_view(points, initial_pose, camera, 'initial_pose')
-    dt = _number(data.get('dt', 0.1), 'dt', positive=True)
     max_steps = _integer(data.get('max_steps', 3000), 'max_steps', minimum=1)
     noise_px = _number(data.get('noise_px', 0.0), 'noise_px', minimum=0.0)
     seed = _integer(data.get('seed', 0), 'seed', minimum=0)
-    image_bounds = _image_bounds(data.get('image_bounds'))
-    linear_limit, angular_limit = _velocity_limits(data.get('velocity_limits'))
-    controller = _controller(data.get('controller', {}), dt, image_bounds, linear_limit, angular_limit, robot,
-                             data.get('robot'))
-    convergence = _convergence(data.get('convergence', {}))
+    controller, parameters = _controller(data.get('controller', {}), robot)
+    if controller.image_bounds is not None:
+        check_image_bounds(controller.image_bounds, camera.width, camera.height, 'controller.image_bounds')
+    convergence = Convergence(*(parameters[f'converged_{k}']
+                                for k in ('feature_px', 'position_m', 'rotation_deg')))
     target = _target(data.get('target'), len(points))
     latency_s = _number(data.get('latency_s', 0.0), 'latency_s', minimum=0.0)
     if latency_s and robot is not None:
         raise ConfigError('latency_s: not simulated for an arm (robot: section) yet; use 0')
-    return Scenario(name, camera, controller_camera, points, desired_pose, initial_pose, dt, max_steps,
-                    noise_px, seed, image_bounds, controller, convergence, target, latency_s, robot)
+    return Scenario(name, camera, controller_camera, points, desired_pose, initial_pose, controller.dt,
+                    max_steps, noise_px, seed, controller.image_bounds, controller, convergence, target,
+                    latency_s, robot, parameters)
 
 
 def _reject_unknown(mapping: dict, allowed, where: str) -> None:
@@ -269,74 +275,31 @@ def _check_in_view(points: np.ndarray, T_target_camera: np.ndarray, camera: Pinh
                           f'{camera.width}x{camera.height} image at ({u:.1f}, {v:.1f}) px')
 
 
-def _image_bounds(value) -> Optional[Tuple[float, float, float, float]]:
-    if value is None:
-        return None
-    value = _mapping(value, 'image_bounds')
-    _reject_unknown(value, ('min', 'max'), 'image_bounds')
-    low = _vector(_required(value, 'min', 'image_bounds.'), 2, 'image_bounds.min')
-    high = _vector(_required(value, 'max', 'image_bounds.'), 2, 'image_bounds.max')
-    if not np.all(low < high):
-        raise ConfigError(f'image_bounds: min {low.tolist()} must be below max {high.tolist()}')
-    return (float(low[0]), float(low[1]), float(high[0]), float(high[1]))
-
-
-def _velocity_limits(value) -> Tuple[Optional[float], Optional[float]]:
-    if value is None:
-        return None, None
-    value = _mapping(value, 'velocity_limits')
-    _reject_unknown(value, ('linear', 'angular'), 'velocity_limits')
-    return tuple(None if value.get(k) is None else _number(value[k], f'velocity_limits.{k}', positive=True)
-                 for k in ('linear', 'angular'))
-
-
-def _controller(value, dt: float, image_bounds, linear_limit, angular_limit, robot=None,
-                robot_data=None) -> ControllerConfig:
+def _controller(value, robot) -> Tuple[ControllerConfig, dict]:
+    """(config, parameters): the `controller:` section, the controller node's parameters by their names
+    (core.schema.CONTROLLER's types and ranges, core.settings' rules), over the node's defaults and
+    SIMULATION_DEFAULTS."""
     value = _mapping(value, 'controller')
-    _reject_unknown(value, tuple(CONTROLLER_KEYS), 'controller')
-    fields = {}
-    for key, field in CONTROLLER_KEYS.items():
-        if key not in value:
-            continue
-        item = value[key]
-        where = f'controller.{key}'
-        if key in ('method', 'depth_mode', 'pbvs_rotation', 'space'):
-            if not isinstance(item, str):
-                raise ConfigError(f'{where}: expected a string, got {item!r}')
-        elif key in ('alpha', 'feature_weight'):
-            item = None if item in (None, 'auto') else _number(item, where)
-        elif key == 'axis_mask':
-            if not isinstance(item, (list, tuple)) or len(item) != 6 or \
-                    not all(isinstance(flag, bool) for flag in item):
-                raise ConfigError(f'{where}: expected 6 booleans [vx, vy, vz, wx, wy, wz], got {item!r}')
-            item = tuple(item)
-        elif key == 'uncertainty':
-            item = _uncertainty(item)
-        else:
-            item = _number(item, where)
-        fields[field] = item
-    if robot is not None:
-        fields.setdefault('space', 'joint')
-        fields['joint_limit_margin'] = _number(robot_data.get('joint_limit_margin', 0.0),
-                                               'robot.joint_limit_margin', minimum=0.0)
-    elif fields.get('space') == 'joint':
+    specs = {spec.name: spec for spec in CONTROLLER}
+    for key in value:
+        if key not in CONTROLLER_KEYS:
+            why = 'a node parameter that a scenario does not set' if key in specs else \
+                f'unknown key{nearest(str(key), CONTROLLER_KEYS)}'
+            raise ConfigError(f'controller.{key}: {why} (expected {", ".join(CONTROLLER_KEYS)})')
+    given = {key: check_value(specs[key], item, f'controller.{key}') for key, item in value.items()}
+    space = given.get('space', 'camera' if robot is None else 'joint')
+    robust = [key for key in given if key.startswith('uncertainty_') and given[key]]
+    if space == 'joint' and robot is None:
         raise ConfigError('controller.space: joint space needs a robot: section')
-    config = ControllerConfig(dt=dt, image_bounds=image_bounds, linear_velocity_limit=linear_limit,
-                              angular_velocity_limit=angular_limit, **fields)
+    if space == 'joint' and robust:
+        raise ConfigError(f'controller.{robust[0]}: robust SOCO plans the camera twist only (space: camera)')
+    defaults = {spec.name: [] if spec.default is ARRAY else spec.default for spec in CONTROLLER}
+    parameters = {**defaults, **SIMULATION_DEFAULTS, **given, 'space': space}
     try:
-        return config.validate()
+        config = build_settings(parameters, 0, space).config
     except ConfigError as exc:
         raise ConfigError(f'controller.{exc}') from None
-
-
-def _uncertainty(value) -> Optional[Uncertainty]:
-    """controller.uncertainty: the bounds of robust SOCO (None or omitted: nominal SOCO)."""
-    if value is None:
-        return None
-    value = _mapping(value, 'controller.uncertainty')
-    _reject_unknown(value, UNCERTAINTY_KEYS, 'controller.uncertainty')
-    return Uncertainty(**{k: _number(v, f'controller.uncertainty.{k}', minimum=0.0)
-                          for k, v in value.items()})
+    return config, parameters
 
 
 def _robot(value, base_dir) -> RobotSetup:
@@ -376,14 +339,6 @@ def _robot_start(data: dict, robot: RobotSetup) -> np.ndarray:
     if given:
         raise ConfigError(f'{given[0]}: robot.initial_joints replaces it; give one of them')
     return robot.camera_pose(robot.initial_joints)
-
-
-def _convergence(value) -> Convergence:
-    value = _mapping(value, 'convergence')
-    _reject_unknown(value, ('feature_px', 'position_m', 'rotation_deg'), 'convergence')
-    defaults = Convergence()
-    return Convergence(**{k: _number(value.get(k, getattr(defaults, k)), f'convergence.{k}', positive=True)
-                          for k in ('feature_px', 'position_m', 'rotation_deg')})
 
 
 def _target(value, n_points: int) -> Optional[dict]:

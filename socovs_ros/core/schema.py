@@ -3,9 +3,12 @@ choices, description, and whether it can be changed live (`read_only`: only at s
 
 The nodes declare these (socovs_ros.nodes.parameters turns a `Spec` into a ROS ParameterDescriptor),
 validate live changes with them, and refuse a parameters file key that no table declares, naming the
-nearest known key. The rules that tie keys together live in core.settings (the controller's).
+nearest known key. A scenario file's `controller:` section takes the controller's keys by the same
+names, checked by `check_value` (core.scenario). The rules that tie keys together live in core.settings
+(the controller's).
 """
 import difflib
+import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Optional, Tuple
 
@@ -207,6 +210,45 @@ def check_known(keys: Iterable[str], own: Iterable[str]) -> None:
     for key in keys:
         if key in known or key.startswith(ROS_BUILTIN):
             continue
-        nearest = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.5)
-        hint = f'; did you mean {nearest[0]!r}?' if nearest else ''
-        raise ConfigError(f'unknown parameter {key!r}{hint}')
+        raise ConfigError(f'unknown parameter {key!r}{nearest(key, known)}')
+
+
+def nearest(key: str, known: Iterable[str]) -> str:
+    """'; did you mean 'x'?' for the known name nearest a misspelt key ('' when none is near)."""
+    close = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.5)
+    return f'; did you mean {close[0]!r}?' if close else ''
+
+
+def check_value(spec: Spec, value, where: str = ''):
+    """The value as the parameter's type (int as float), or ConfigError: of the default's type, within
+    the range, one of the choices; an array of numbers (of booleans for a boolean list)."""
+    where = where or spec.name
+    default, number = spec.default, (int, float)
+    if default is ARRAY or isinstance(default, list):
+        flags = default is not ARRAY and all(isinstance(v, bool) for v in default)
+        ok = isinstance(value, list) and all(
+            isinstance(v, bool) if flags else (isinstance(v, number) and not isinstance(v, bool)
+                                               and math.isfinite(v)) for v in value)
+        if not ok:
+            raise ConfigError(f'{where}: expected a list of {"booleans" if flags else "numbers"}, '
+                              f'got {value!r}')
+        return list(value) if flags else [float(v) for v in value]
+    if isinstance(default, bool) or isinstance(default, str):
+        if not isinstance(value, type(default)) or (spec.choices and value not in spec.choices):
+            expected = f'one of {", ".join(spec.choices)}' if spec.choices else type(default).__name__
+            raise ConfigError(f'{where}: expected {expected}, got {value!r}')
+        return value
+    if isinstance(value, bool) or not isinstance(value, number) or not math.isfinite(value):
+        raise ConfigError(f'{where}: expected a number, got {value!r}')
+    if spec.range is not None and not spec.range[0] <= value <= spec.range[1]:
+        raise ConfigError(f'{where}: must lie in [{spec.range[0]:g}, {spec.range[1]:g}], got {value!r}')
+    return float(value)
+
+
+def check_parameters(node: str, values: dict) -> dict:
+    """The values of node `node`'s parameters checked against its table (the name known, the value of
+    the type and in the range: check_value); ConfigError for the first bad one, as a parameters file or
+    a -p override would be refused at the node's start."""
+    specs = {spec.name: spec for spec in TABLES[node]}
+    check_known(values, specs)
+    return {key: check_value(specs[key], value) if key in specs else value for key, value in values.items()}

@@ -65,8 +65,7 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
         image_bounds=tuple(bounds) if bounds else None,
         linear_velocity_limit=values['linear_velocity_limit'],
         angular_velocity_limit=values['angular_velocity_limit'], axis_mask=tuple(values['axis_mask']),
-        uncertainty=(Uncertainty(**{key: values[f'uncertainty_{key}'] for key in UNCERTAINTY_KEYS})
-                     if space == 'camera' else None),   # robust SOCO plans the camera twist only
+        uncertainty=_uncertainty(values, space),
         space=space, joint_limit_margin=values['joint_limit_margin'])
     if values['max_latency_s'] >= LATENCY_HISTORY * dt:
         raise ConfigError(f'max_latency_s: must be below {LATENCY_HISTORY} ticks of 1/rate_hz '
@@ -83,6 +82,13 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
                     values['fallback_to_ibvs'],
                     pose_parameter(values['desired_pose'], 'desired_pose'),
                     features_parameter(values['desired_features'], n_points), joints.validate())
+
+
+def _uncertainty(values: dict, space: str) -> Optional[Uncertainty]:
+    """Robust SOCO's bounds, or None: all zero (nominal SOCO), or joint space (it plans the camera twist
+    only)."""
+    u = Uncertainty(**{key: values[f'uncertainty_{key}'] for key in UNCERTAINTY_KEYS})
+    return None if space != 'camera' or u.is_nominal else u
 
 
 def live_change_problem(values: dict, changes: dict) -> str:

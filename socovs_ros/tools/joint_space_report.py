@@ -167,8 +167,8 @@ robot:
   hand_eye: {{xyz: [0.0, 0.0, 0.05], rpy_deg: [0.0, 0.0, 0.0]}}     # camera optical frame in tip_link
   target_in_base: {{xyz: [0.35, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}}  # target frame in base_link
   initial_joints: [0.0, 0.6, -0.1, 1.0, 1.5]                      # rad (m); replaces initial_pose
-  joint_limit_margin: 0.02                                        # rad (or m), default 0
-controller: {{method: soco, space: joint}}     # space: joint (default with a robot) | camera
+controller: {{method: soco, space: joint, joint_limit_margin: 0.02}}   # space: joint (default with a
+                                                                     # robot) | camera; margin rad (m)
 ```
 
 `desired_pose` stays the camera in the target frame. The URDF is read with the standard library's XML

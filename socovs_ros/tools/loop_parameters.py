@@ -41,21 +41,17 @@ def taught_goal(scenario) -> dict:
             'desired_pose': [float(v) for v in np.concatenate((xyz, rpy_deg))]}
 
 
+#: The scenario's controller parameters that the loop takes (the rate, λ and the gain stay the params
+#: file's: the ROS loop runs at the camera's rate).
+SCENARIO_LAW = ('image_bounds', 'alpha', 'feature_weight', 'depth_mode', 'pbvs_rotation', 'axis_mask',
+                'converged_feature_px', 'converged_position_m', 'converged_rotation_deg',
+                'linear_velocity_limit', 'angular_velocity_limit')
+
+
 def scenario_parameters(scenario) -> dict:
-    """Controller parameters that the scenario fixes: the taught goal, bounds, limits, thresholds, law."""
-    config = scenario.controller
-    values = {'image_bounds': list(config.image_bounds) if config.image_bounds else [],
-              'alpha': -1.0 if config.alpha is None else float(config.alpha),
-              'feature_weight': float(config.feature_weight or 0.0), 'depth_mode': config.depth_mode,
-              'pbvs_rotation': config.pbvs_rotation, 'axis_mask': list(config.axis_mask),
-              'converged_feature_px': scenario.convergence.feature_px,
-              'converged_position_m': scenario.convergence.position_m,
-              'converged_rotation_deg': scenario.convergence.rotation_deg}
-    if not values['image_bounds']:
-        del values['image_bounds']  # an empty list has no type on the command line: keep the default
-    limits = {'linear_velocity_limit': config.linear_velocity_limit,
-              'angular_velocity_limit': config.angular_velocity_limit}
-    values.update({k: float(v) for k, v in limits.items() if v is not None})   # else the params file's
+    """Controller parameters that the scenario fixes: the taught goal, bounds, limits, thresholds, law
+    (the same names in the scenario and the node; an unset bound or limit keeps the params file's)."""
+    values = {k: scenario.parameters[k] for k in SCENARIO_LAW if scenario.parameters[k] not in (None, [])}
     if scenario.controller_camera != scenario.camera:
         values['max_reprojection_px'] = MISCALIBRATED_REPROJECTION_PX   # core.settings says why
     return {**values, **arm_parameters(scenario), **taught_goal(scenario)}
@@ -71,7 +67,7 @@ def arm_parameters(scenario) -> dict:
     xyz, rpy_deg = xyz_rpy_deg_from_transform(robot.hand_eye)
     return {'space': 'joint', 'robot_description_file': robot.model_path, 'base_link': robot.base_link,
             'tip_link': robot.tip_link, 'hand_eye': [float(v) for v in np.concatenate((xyz, rpy_deg))],
-            'joint_limit_margin': float(scenario.controller.joint_limit_margin)}
+            'joint_limit_margin': scenario.parameters['joint_limit_margin']}
 
 
 def loop_parameters(scenario_path: Path, scenario, method: str, extra: Optional[dict] = None,

@@ -230,7 +230,8 @@ variants are swept the same way.
   paper says the pitch is limited "due to features visibility"). This is a deviation from the literal
   reading, recorded in `config/cases/exp2_pitch.yaml`.
 - Δt = 0.2 s (the paper's SOCO rate); the classical laws ran at 30 ms in the paper, but their gain is
-  per tick, so their number of ticks does not depend on Δt (`--set dt=0.03` for their time axis).
+  per tick, so their number of ticks does not depend on Δt (`--set controller.rate_hz=33.3` for their
+  time axis).
 - Dots: 3.5, 4, 4.5 and 5 mm, black on white: about 27-39 px across at 180 mm, 20-28 px at the start.
 
 ## Scenario file format
@@ -243,16 +244,22 @@ controller_camera: {fx: 850.0, fy: 1150.0, cx: 230.0, cy: 276.0}   # optional: t
 target_points: [[0.25, -0.25, 0.0], [0.25, 0.25, 0.0], [-0.25, 0.25, 0.0], [-0.25, -0.25, 0.0]]  # m
 desired_pose: {xyz: [0.0, 0.0, -1.5], rpy_deg: [0.0, 0.0, 0.0]}    # camera in the target frame
 initial_pose: {xyz: [0.0, 0.0, -1.5], rpy_deg: [0.0, 0.0, 179.0]}  # or initial_pose_in_desired: {...}
-dt: 0.1                  # s (default 0.1)
 max_steps: 3000          # default 3000
 noise_px: 0.0            # uniform in [-noise_px, +noise_px] on every coordinate (default 0)
 seed: 0
-image_bounds: {min: [10.0, 10.0], max: [500.0, 500.0]}   # optional visibility constraint (3.22)
-velocity_limits: {linear: 0.5, angular: 1.0}              # optional, per axis, m/s and rad/s (3.23)
-convergence: {feature_px: 0.5, position_m: 0.001, rotation_deg: 0.1}   # defaults
-controller: {method: soco, lambda: 0.99, alpha: auto, gain: 0.125}     # method: soco | ibvs | pbvs
-#   also: feature_weight (number or auto), depth_mode (current | desired | mean),
-#   pbvs_rotation (rpy | theta_u), axis_mask (6 booleans [vx, vy, vz, wx, wy, wz])
+controller:              # the controller node's parameters, same names, types and ranges (docs/parameters.md)
+  method: soco           # soco | ibvs | pbvs
+  rate_hz: 10.0          # Δt = 1/rate_hz (default 10)
+  lambda: 0.99
+  gain: 0.125
+  alpha: -1.0            # -1: automatic, eq. (5.1)
+  image_bounds: [10.0, 10.0, 500.0, 500.0]   # optional visibility constraint (3.22), inside the image
+  linear_velocity_limit: 0.5                 # optional, per axis, m/s (3.23); unset: no limit
+  angular_velocity_limit: 1.0                # optional, per axis, rad/s
+  converged_feature_px: 0.5                  # the thresholds on the true state (defaults 0.5, 0.001, 0.1)
+#   also: convergence_time_constant, feature_weight (0: 1/f), depth_mode (current | desired | mean),
+#   pbvs_rotation (rpy | theta_u), axis_mask (6 booleans [vx, vy, vz, wx, wy, wz]), space,
+#   joint_limit_margin, uncertainty_focal_rel, _principal_px, _depth_rel, _noise_px, _latency_s
 target: {dot_diameter: 0.03, polarity: dark_on_light}    # optional hints for the rendered mock camera
 #   (or dot_diameters: one per point, metres; polarity: dark_on_light | light_on_dark)
 ```
@@ -261,4 +268,6 @@ rpy_deg = [roll, pitch, yaw] with R = Rz(yaw)·Ry(pitch)·Rx(roll); `initial_pos
 in the desired camera frame. A malformed file (missing or mistyped key, unknown key, λ outside (0, 1),
 fewer than 3 or collinear points, a point behind the camera or outside the image at the initial or
 desired pose) is refused with one line naming the field; `socovs-sim` exits 2 with that line.
-`--set key.sub=value` overrides any field with a YAML value (`--set controller.alpha=10`)."""
+`--set key.sub=value` overrides any field with a YAML value (`--set controller.alpha=10`). A controller
+key that is not the node's is refused with the nearest name (`controller.lamda: unknown key; did you
+mean 'lambda'?`)."""

@@ -24,7 +24,7 @@ DRAW_KEYS = {'rotation_deg': 'bound', 'tilt_deg': 'bound', 'translation_m': 'bou
              'start_margin_px': 'range', 'goal_margin_px': 'range', 'focal_rel': 'bound',
              'principal_px': 'bound', 'noise_px': 'range', 'latency_s': 'range'}
 #: the base scenario's keys a task keeps
-BASE_KEYS = ('camera', 'target_points', 'dt', 'image_bounds', 'velocity_limits', 'convergence', 'target')
+BASE_KEYS = ('camera', 'target_points', 'controller', 'target')
 #: the rates of the table: name -> predicate on one run's metrics
 RATES = {
     'converged': lambda m: m['status'] == 'converged',
@@ -146,7 +146,8 @@ def task_scenario(spec: SweepSpec, index: int, method: str):
     """The validated Scenario of task `index` run with `method` (the spec's controller + the method's)."""
     task = draw_task(spec, index)['scenario']
     try:
-        return scenario_from_dict({**task, 'controller': {**spec.controller, **spec.methods[method]}})
+        controller = {**task.get('controller', {}), **spec.controller, **spec.methods[method]}
+        return scenario_from_dict({**task, 'controller': controller})
     except ConfigError as exc:
         raise ConfigError(f'methods.{method}: {exc}') from None
 

@@ -1,4 +1,6 @@
-"""visual_servo_controller built in-process: live parameters, services and every safety rule.
+"""visual_servo_controller built in-process: its wiring. Live parameters, services, topics and their
+conversions, timers, status and diagnostics; the loop's rules themselves (gates, goals, limits, the
+fallback, the rate knobs) are core.session's, tested without rclpy in test_session.py.
 
 The node runs on a SingleThreadedExecutor together with a feeder node that publishes CameraInfo, the
 tracker's features and target pose (the exact projections of the target at a chosen camera pose)
@@ -306,35 +308,6 @@ def test_camera_info_reader_parses_only_new_calibrations():
     assert not reader.read(msg)
 
 
-def test_solver_failure_is_a_fault_with_zero_twist_or_an_ibvs_fallback(harness):
-    # looking at the target from the side: pitch 90 deg makes T (eq. 2.7) singular for SOCO
-    side = transform_from_xyz_rpy_deg([-1.5, 0.0, 0.0], [0.0, 90.0, 0.0])
-    h = harness()
-    h.feed(side, 0.3)
-    assert h.state() == 'fault' and 'singular' in h.values()['reason']
-    assert not np.any(h.twist_array())
-    assert h.diagnostics[-1].status[0].level == DiagnosticStatus.ERROR
-    h2 = harness(fallback_to_ibvs=True)
-    h2.feed(side, 0.3)
-    assert h2.state() == 'servoing' and 'fallback to ibvs' in h2.values()['reason']
-    assert np.abs(h2.twist_array()[-1]).max() > 0
-
-
-@pytest.mark.parametrize('method, limits', [('ibvs', (0.02, 0.05)), ('pbvs', (0.02, 0.05)),
-                                            ('soco', (0.1, 0.3))])
-def test_velocity_limits_and_the_axis_mask_always_hold(harness, method, limits):
-    # SOCO must reduce the error by 1 - λ per tick: λ close to 1 keeps it feasible under tight limits
-    h = harness(method=method, linear_velocity_limit=limits[0], angular_velocity_limit=limits[1],
-                axis_mask=[True, True, True, True, False, True], **{'lambda': 0.999})
-    h.feed(START, 0.5)
-    twists = h.twist_array()
-    assert len(twists) > 5 and h.state() == 'servoing'
-    assert np.abs(twists[:, :3]).max() <= limits[0] + 1e-12
-    assert np.abs(twists[:, 3:]).max() <= limits[1] + 1e-12
-    assert np.all(twists[:, 4] == 0.0)
-    assert np.abs(twists).max() > (0.5 * limits[0] if method != "soco" else 1e-3)  # SOCO moves at rate λ
-
-
 def test_converged_at_the_goal_with_zero_twist_and_capture_goal(harness):
     h = harness()
     h.feed(GOAL, 0.3)
@@ -371,25 +344,6 @@ def test_hand_eye_publishes_the_twist_in_the_tool_frame(harness):
                                twist_adjoint(T_tool_camera) @ c.twist_from_msg(plain.twists[0]), atol=1e-9)
 
 
-def test_hand_eye_twist_stays_inside_the_velocity_limits_in_the_tool_frame(harness):
-    # a 1.5 m lever arm across the optical axis: the roll rate adds 1.5 ω_z to the tool's linear velocity
-    # (IBVS: at these limits SOCO's λ is infeasible from START; the scaling is the same for every method)
-    hand_eye = [0.0, 1.5, 0.0, 0.0, 0.0, 90.0]
-    limits = {'linear_velocity_limit': 0.05, 'angular_velocity_limit': 0.2, 'method': 'ibvs'}
-    plain, tool = harness(**limits), harness(hand_eye=hand_eye, tool_frame='crs_tool', **limits)
-    for h in (plain, tool):
-        h.feed(START, 0.2)
-    camera_twist, tool_twist = c.twist_from_msg(plain.twists[-1]), c.twist_from_msg(tool.twists[-1])
-    assert np.any(camera_twist), f'no motion: {plain.state()} {plain.values()["reason"]}'
-    adjoint = twist_adjoint(transform_from_xyz_rpy_deg(hand_eye[:3], hand_eye[3:]))
-    assert np.abs((adjoint @ camera_twist)[:3]).max() > 0.055           # unscaled it would exceed
-    assert np.abs(tool_twist[:3]).max() <= 0.05 + 1e-12 and np.abs(tool_twist[3:]).max() <= 0.2 + 1e-12
-    # the same motion, only slower: parallel to the re-expressed camera twist
-    np.testing.assert_allclose(np.cross(tool_twist[:3], (adjoint @ camera_twist)[:3]), 0.0, atol=1e-9)
-    scale = np.linalg.norm(tool_twist) / np.linalg.norm(adjoint @ camera_twist)
-    np.testing.assert_allclose(tool_twist, scale * (adjoint @ camera_twist), atol=1e-12)
-
-
 def test_status_reports_errors_and_the_answered_features_stamp(harness):
     h = harness()
     h.feed(START, 0.2)
@@ -402,60 +356,6 @@ def test_status_reports_errors_and_the_answered_features_stamp(harness):
     assert float(values['solve_time_us']) > 0 and float(values['alpha']) > 0
 
 
-# ------------------------------------------------------------- plausibility (issue #11's findings)
-def _implausible_views():
-    uv = CAMERA.project(points_in_frame(START, POINTS))
-    far = invert_transform(START).copy()
-    far[2, 3] = 1e30
-    thousand = invert_transform(START).copy()
-    thousand[2, 3] = 1000.0
-    outside = uv.copy()
-    outside[0] = (1e4, -1e4)
-    aside = invert_transform(transform_from_xyz_rpy_deg([-0.35, 0.0, -2.1], [8.0, 6.0, 70.0]))
-    return {'pose_z_1e30': ({'T_camera_target': far}, 'working_range_m'),
-            'pose_z_1000': ({'T_camera_target': thousand}, 'working_range_m'),
-            'features_outside': ({'features': outside}, 'outside the 512x512 image'),
-            'identical_points': ({'features': np.full((4, 2), 200.0)}, 'not distinct'),
-            'permuted_points': ({'features': uv[[1, 2, 3, 0]]}, 'disagrees with the features'),
-            'pose_contradicts_features': ({'T_camera_target': aside}, 'disagrees with the features')}
-
-
-@pytest.mark.parametrize('bad', sorted(_implausible_views()))
-def test_implausible_measurements_stop_the_arm_and_are_counted(harness, bad):
-    kwargs, words = _implausible_views()[bad]
-    h = harness()
-    h.feed(START, 0.2)
-    assert h.state() == 'servoing'
-    count = len(h.twists)
-    h.feed(START, 0.3, **kwargs)
-    assert h.state() == 'lost' and words in h.values()['reason'], h.values()['reason']
-    assert not np.any(h.twist_array(count + 2))        # at most the tick in flight moved the arm
-    assert h.node.guard.counts['measurement'] > 5
-    h.feed(START, 0.2)                                 # plausible again: servoing resumes
-    assert h.state() == 'servoing'
-
-
-def test_points_flipping_order_between_messages_stop_the_arm(harness):
-    # each message is self-consistent (the pose is that of the permuted target), only the order flips
-    h = harness()
-    h.feed(START, 0.2)
-    flipped = CAMERA.project(points_in_frame(START, POINTS))[[1, 0, 2, 3]]
-    h.node.session.target_points = POINTS[[1, 0, 2, 3]]  # what a tracker confusing two dots would report
-    h.feed(START, 0.1, features=flipped)
-    assert h.state() == 'lost' and 'feature order changed' in h.values()['reason']
-
-
-def test_an_older_pair_never_replaces_the_newest(harness):
-    h = harness(tick_on_features=True)
-    h.feed(START, 0.2)
-    newest = h.node.session.measurement.stamp
-    h.publish_view(START, age=0.15)
-    h.spin(0.05)
-    assert h.node.session.measurement.stamp == newest
-    assert 'not newer than the last used pair' in h.values()['reason'] and h.state() == 'lost'
-    assert h.node.guard.counts['measurement'] == 1
-
-
 def test_a_lost_status_from_the_far_future_does_not_latch(harness):
     h = harness()
     h.feed(START, 0.2)
@@ -464,28 +364,6 @@ def test_a_lost_status_from_the_far_future_does_not_latch(harness):
     h.feed(START, 0.3)
     assert h.state() == 'servoing' and h.node.guard.counts['tracker_status'] == 1
     assert 'future' in h.node.guard.last_reason['tracker_status']
-
-
-@pytest.mark.parametrize('name, value, words', [
-    ('desired_features', [1e9] * 8, 'desired_features: goal feature 1 at (1e+09, 1e+09) px is outside'),
-    ('desired_pose', [0.0, 1.2, -1.5, 0.0, 0.0, 0.0], 'desired_pose: goal feature'),
-    ('desired_pose', [0.0, 0.0, 1.5, 0.0, 0.0, 0.0], 'behind the camera'),
-])
-def test_implausible_goals_are_rejected_while_servoing(harness, name, value, words):
-    h = harness()
-    h.feed(START, 0.2)
-    result, = h.set(**{name: value})
-    assert not result.successful and words in result.reason, result.reason
-    h.feed(START, 0.2)
-    assert h.state() == 'servoing' and np.abs(h.twist_array()).max() <= 3.0
-
-
-def test_a_goal_checked_when_the_camera_arrives_faults(harness):
-    # set before any CameraInfo (nothing to check against): the goal is checked once the camera is known
-    h = harness(desired_features=[1e9] * 8)
-    h.feed(START, 0.2)
-    assert h.state() == 'fault' and 'desired_features: goal feature 1' in h.values()['reason']
-    assert not np.any(h.twist_array())
 
 
 def test_desired_pose_alone_recomputes_the_features(harness):
@@ -498,16 +376,6 @@ def test_desired_pose_alone_recomputes_the_features(harness):
     np.testing.assert_allclose(h.node.session.goal.features_px,
                                CAMERA.project(points_in_frame(new_pose, POINTS)))
     assert list(h.node.get_parameter('desired_features').value) == []
-
-
-@pytest.mark.parametrize('name, value, words', [
-    ('lambda', 1.0, 'lambda: must lie in (0, 1)'), ('lambda', 0.0, 'lambda: must lie in (0, 1)'),
-    ('gain', 0.0, 'gain: must lie in (0, 1]')])
-def test_lambda_and_gain_are_checked_while_the_time_constant_replaces_them(harness, name, value, words):
-    h = harness(convergence_time_constant=2.0)
-    result, = h.set(**{name: value})
-    assert not result.successful and words in result.reason, result.reason
-    assert h.set(convergence_time_constant=0.0)[0].successful      # no invalid λ or gain left behind
 
 
 @pytest.mark.parametrize('name', ['lambda', 'gain'])

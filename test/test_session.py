@@ -1,6 +1,7 @@
 """core.session.ServoSession without rclpy: the state machine, goals, gates, clock jumps, the joint-state
 gates, the robot model fixed while enabled, the latency policy, levels, joint and camera space."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from socovs_ros.core.robot import RobotModel
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.core.schema import ARRAY, CONTROLLER
 from socovs_ros.core.session import ERROR, OK, WARN, ServoSession
-from socovs_ros.core.settings import build_settings
+from socovs_ros.core.settings import build_settings, live_change_problem
 from socovs_ros.core.supervisor import ServoState
 from socovs_ros.nodes.runtime import config_dir, resolve_case
 
@@ -269,3 +270,109 @@ def test_a_model_faster_than_max_joint_speed_or_with_other_joints_is_refused(arm
     names = ('joint_1', 'joint_2', 'joint_3', 'joint_4', 'joint_5', 'joint_6')
     assert 'are not those of joint_states' in session.set_robot(_urdf_model(arm, fast), names)
     assert math.isfinite(session.robot.velocity[0]) and session.robot.velocity[0] == pytest.approx(3.67)
+
+
+# ---------------------------------------------------------- the loop's rules (the node only wires them)
+def servo_camera(session, T_target_camera, ticks=5, t0=1.0, **kwargs):
+    """Measure and tick `ticks` times every DT at a fixed camera pose; the decisions."""
+    decisions = []
+    for k in range(ticks):
+        t = t0 + k * DT
+        measure_view(session, T_target_camera, t, **kwargs)
+        decisions.append(session.tick(t))
+    return decisions
+
+
+def measure_view(session, T_target_camera, stamp, features=None, T_camera_target=None):
+    """session.measure of the view at T_target_camera, its features or pose replaced when given."""
+    uv = CAMERA.project(points_in_frame(T_target_camera, POINTS)) if features is None else features
+    pose = invert_transform(T_target_camera) if T_camera_target is None else T_camera_target
+    return session.measure(stamp, uv, pose, stamp)
+
+
+def test_a_singular_law_faults_with_zero_or_falls_back_to_ibvs():
+    # looking at the target from the side: pitch 90 deg makes T (eq. 2.7) singular for SOCO
+    side = transform_from_xyz_rpy_deg([-1.5, 0.0, 0.0], [0.0, 90.0, 0.0])
+    d = servo_camera(camera_session(), side)[-1]
+    assert d.state == ServoState.FAULT and 'singular' in d.reason and not np.any(d.command.values)
+    d = servo_camera(camera_session(fallback_to_ibvs=True), side)[-1]
+    assert d.state == ServoState.SERVOING and 'fallback to ibvs' in d.reason
+    assert np.abs(d.command.values).max() > 0
+
+
+@pytest.mark.parametrize('method, limits', [('ibvs', (0.02, 0.05)), ('pbvs', (0.02, 0.05)),
+                                            ('soco', (0.1, 0.3))])
+def test_the_velocity_limits_and_the_axis_mask_hold_for_every_method(method, limits):
+    # SOCO must reduce the error by 1 - λ per tick: λ close to 1 keeps it feasible under tight limits
+    mask = [True, True, True, True, False, True]
+    session = camera_session(method=method, linear_velocity_limit=limits[0],
+                             angular_velocity_limit=limits[1], axis_mask=mask, **{'lambda': 0.999})
+    decisions = servo_camera(session, START, ticks=10)
+    assert all(d.state == ServoState.SERVOING for d in decisions), decisions[-1].reason
+    twists = np.array([d.command.values for d in decisions])
+    assert np.abs(twists[:, :3]).max() <= limits[0] + 1e-12
+    assert np.abs(twists[:, 3:]).max() <= limits[1] + 1e-12
+    assert np.all(twists[:, 4] == 0.0)
+    assert np.abs(twists).max() > (0.5 * limits[0] if method != 'soco' else 1e-3)   # SOCO moves at rate λ
+
+
+def _implausible_views():
+    uv = CAMERA.project(points_in_frame(START, POINTS))
+    far, thousand = invert_transform(START), invert_transform(START)
+    far[2, 3], thousand[2, 3] = 1e30, 1000.0
+    outside = uv.copy()
+    outside[0] = (1e4, -1e4)
+    aside = invert_transform(transform_from_xyz_rpy_deg([-0.35, 0.0, -2.1], [8.0, 6.0, 70.0]))
+    return {'pose_z_1e30': ({'T_camera_target': far}, 'working_range_m'),
+            'pose_z_1000': ({'T_camera_target': thousand}, 'working_range_m'),
+            'features_outside': ({'features': outside}, 'outside the 512x512 image'),
+            'identical_points': ({'features': np.full((4, 2), 200.0)}, 'not distinct'),
+            'permuted_points': ({'features': uv[[1, 2, 3, 0]]}, 'disagrees with the features'),
+            'pose_contradicts_features': ({'T_camera_target': aside}, 'disagrees with the features')}
+
+
+@pytest.mark.parametrize('bad', sorted(_implausible_views()))
+def test_an_implausible_measurement_stops_the_arm_until_a_plausible_one(bad):
+    kwargs, words = _implausible_views()[bad]
+    session = camera_session()
+    assert servo_camera(session, START)[-1].state == ServoState.SERVOING
+    assert words in measure_view(session, START, 1.2, **kwargs)
+    d = session.tick(1.2)
+    assert d.state == ServoState.LOST and words in d.reason and not np.any(d.command.values)
+    assert servo_camera(session, START, t0=1.22)[-1].state == ServoState.SERVOING
+
+
+def test_an_older_pair_never_replaces_the_newest():
+    session = camera_session()
+    servo_camera(session, START)
+    newest = session.measurement.stamp
+    uv, pose = CAMERA.project(points_in_frame(START, POINTS)), invert_transform(START)
+    assert session.features(newest - 0.15, uv, newest + 0.01) == (False, '')    # half a pair: waits
+    used, problem = session.pose(newest - 0.15, pose, newest + 0.01)
+    assert used and 'not newer than the last used pair' in problem
+    assert session.measurement.stamp == newest and session.tick(newest + 0.01).state == ServoState.LOST
+
+
+def test_a_goal_set_before_the_camera_is_checked_when_it_arrives():
+    session = ServoSession(settings(desired_features=[1e9] * 8), POINTS, scenario_goal_pose=GOAL,
+                           enabled=True)
+    session.set_camera(CAMERA)
+    d = servo_camera(session, START)[-1]
+    assert d.state == ServoState.FAULT and 'desired_features: goal feature 1' in d.reason
+    assert not np.any(d.command.values)
+    for name, value, words in [
+            ('desired_features', [1e9] * 8, 'goal feature 1 at (1e+09, 1e+09) px is outside'),
+            ('desired_pose', [0.0, 1.2, -1.5, 0.0, 0.0, 0.0], 'desired_pose: goal feature')]:
+        with pytest.raises(ConfigError, match=re.escape(words)):
+            camera_session().check(settings(**{name: value}))
+
+
+@pytest.mark.parametrize('name, value, words', [
+    ('lambda', 1.0, 'lambda: must lie in (0, 1)'), ('lambda', 0.0, 'lambda: must lie in (0, 1)'),
+    ('gain', 0.0, 'gain: must lie in (0, 1]')])
+def test_lambda_and_gain_are_checked_while_the_time_constant_replaces_them(name, value, words):
+    with pytest.raises(ConfigError, match=re.escape(words)):
+        settings(convergence_time_constant=2.0, **{name: value})
+    values = {'convergence_time_constant': 2.0, 'lambda': 0.99, 'gain': 0.125}
+    assert 'has no effect while convergence_time_constant is 2 s' in live_change_problem(values, {name: 0.5})
+    assert live_change_problem(values, {name: 0.5, 'convergence_time_constant': 0.0}) == ''

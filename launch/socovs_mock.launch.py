@@ -14,6 +14,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironment
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from socovs_ros.tools.launch_parameters import parameter_description
+
 
 def nodes(context):
     import tempfile
@@ -60,9 +62,10 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('case', default_value='case1_general',
                               description='case name in config/cases, or a scenario file'),
-        DeclareLaunchArgument('method', default_value='soco', description='soco, ibvs or pbvs'),
+        DeclareLaunchArgument('method', default_value='soco',
+                              description=parameter_description('visual_servo_controller', 'method')),
         DeclareLaunchArgument('start_enabled', default_value='true',
-                              description='servo at once (true) or wait for ~/enable (false)'),
+                              description=parameter_description('visual_servo_controller', 'start_enabled')),
         DeclareLaunchArgument('keystore', default_value='',
                               description="SROS2 keystore (socovs-keystore create): security enforced, "
                               "each node its /socovs/<node> enclave; '': security off"),

@@ -19,6 +19,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from socovs_ros.tools.launch_parameters import schema_argument
+
 #: the fake hardware of the URDF's <ros2_control> section, replaced by `hardware_plugin`
 MOCK_PLUGIN = '<plugin>mock_components/GenericSystem</plugin>'
 ARGUMENTS = (
@@ -28,14 +30,14 @@ ARGUMENTS = (
     ('camera_info_topic', '/camera/camera_info', "the camera driver's CameraInfo"),
     ('params_file', '', "parameters of the nodes ('': config/crs_a255.yaml)"),
     ('hand_eye_file', '', "socovs-calibrate's hand_eye.yaml ('': the placeholder of params_file)"),
-    ('target_file', 'crs_a255_dots', 'the dot target: a name in config/targets or a path'),
-    ('start_enabled', 'false', 'servo at once (true) or wait for ~/enable (false)'),
+    schema_argument('visual_servo_controller', 'target_file', 'crs_a255_dots'),
+    schema_argument('visual_servo_controller', 'start_enabled'),
     ('urdf_file', '', "the arm's URDF ('': config/robots/crs_a255.urdf)"),
     ('ros2_control', 'true', 'start controller_manager and the two controllers (false: your own bring-up)'),
     ('hardware_plugin', 'mock_components/GenericSystem', "ros2_control hardware plugin: your A255 driver's"),
     ('servo', 'true', 'start the tracker, the controller and the watchdog (false: the arm only, e.g. for '
      'socovs-calibrate online)'),
-    ('debug_image', 'false', "feature_tracker's ~/debug_image for rqt_image_view or Foxglove"),
+    schema_argument('feature_tracker', 'debug_image'),
 )
 
 

@@ -8,6 +8,7 @@ import re
 import yaml
 
 from socovs_ros.core.servo import METHODS
+from socovs_ros.core.schema import check_parameters
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'launch' / 'socovs_mock.launch.py'
@@ -54,6 +55,9 @@ def test_launch_arguments_default_to_existing_cases_and_methods():
     assert defaults['start_enabled'] in ('true', 'false')
     used = {c.args[0].value for c in calls('LaunchConfiguration')}
     assert used == set(defaults)
+    # the arguments that set controller parameters pass its schema (names, types, choices)
+    check_parameters('visual_servo_controller', {'method': defaults['method'],
+                                                 'start_enabled': defaults['start_enabled'] == 'true'})
 
 
 def test_named_files_and_imported_functions_exist():

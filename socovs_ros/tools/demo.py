@@ -87,6 +87,7 @@ def _parser():
 def main(argv=None) -> int:
     from socovs_ros.core.errors import ConfigError
     from socovs_ros.core.scenario import load_scenario
+    from socovs_ros.core.schema import check_parameters
     from socovs_ros.nodes.runtime import config_dir, resolve_case
 
     args = _parser().parse_args(argv)
@@ -96,7 +97,7 @@ def main(argv=None) -> int:
         params_file = Path(args.params_file) if args.params_file else config_dir() / 'mock_demo.yaml'
         if not params_file.is_file():
             raise ConfigError(f'{params_file}: no such parameters file')
-        extra = dict(_parse_param(p) for p in args.param)
+        extra = check_parameters(CONTROLLER, dict(_parse_param(p) for p in args.param))
     except ConfigError as error:
         print(f'socovs-demo: error: {error}', file=sys.stderr)
         return 2

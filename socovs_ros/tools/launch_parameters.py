@@ -5,11 +5,13 @@ read by ROS as the node in the root namespace only. A launch file that gives lau
 per node (written under `/**`) applies the files whatever the namespace: each file in order, later
 files winning, its `/**` section, then the node's own (`name`, `/name`, `/**/name`, `/<ns>/name` or
 `/<ns>: {name: ...}`). A section without a `ros__parameters` mapping is a ConfigError.
+A launch argument that sets a node parameter is declared from core.schema (`schema_argument`).
 """
 from typing import Sequence
 
 from socovs_ros.core.config_file import read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.schema import TABLES
 
 
 def _section(data: dict, key: str, path) -> dict:
@@ -35,3 +37,21 @@ def node_parameters(files: Sequence, node: str, namespace: str = '') -> dict:
         if isinstance(nested, dict):
             merged.update(_section(nested, node, path))
     return merged
+
+
+def parameter_description(node: str, name: str) -> str:
+    """The description of node `node`'s parameter `name` in core.schema (for a launch argument)."""
+    return _spec(node, name).description
+
+
+def schema_argument(node: str, name: str, default=None) -> tuple:
+    """(name, default as launch text, description) of a launch argument that sets node `node`'s
+    parameter `name`: the description, and the default unless the launch file has its own, from the
+    node's table in core.schema."""
+    spec = _spec(node, name)
+    value = spec.default if default is None else default
+    return name, str(value).lower() if isinstance(value, bool) else str(value), spec.description
+
+
+def _spec(node: str, name: str):
+    return next(spec for spec in TABLES[node] if spec.name == name)

@@ -376,3 +376,13 @@ def test_lambda_and_gain_are_checked_while_the_time_constant_replaces_them(name,
     values = {'convergence_time_constant': 2.0, 'lambda': 0.99, 'gain': 0.125}
     assert 'has no effect while convergence_time_constant is 2 s' in live_change_problem(values, {name: 0.5})
     assert live_change_problem(values, {name: 0.5, 'convergence_time_constant': 0.0}) == ''
+
+
+def test_features_are_fresh_within_the_timeout_and_the_clock_skew_only():
+    # the node's timer in tick_on_features mode stays silent exactly while this holds
+    session = camera_session(feature_timeout=0.3)
+    assert not session.features_fresh(1.0)                   # none yet
+    measure(session, START, 1.0)
+    assert session.features_fresh(1.0) and session.features_fresh(1.29) and not session.features_fresh(1.31)
+    assert session.features_fresh(1.0 - 0.04)                # inside the 50 ms skew of two clocks
+    assert not session.features_fresh(1.0 - 0.06)            # stamped in the future: stale

@@ -28,7 +28,7 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera, check_image_bounds
-from socovs_ros.core.clock import ClockWatch
+from socovs_ros.core.clock import ClockWatch, age_problem
 from socovs_ros.core.controllers import limit_twist
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.goals import GoalArbiter, same_goal
@@ -282,6 +282,12 @@ class ServoSession:
             self.measurement = Measurement(stamp, features_px, T_camera_target, now)
             self.clock_jump = ''
         return problem
+
+    def features_fresh(self, now: float) -> bool:
+        """The newest measurement is fresh at `now` (core.clock.age_problem: no older than feature_timeout,
+        not stamped in the future)."""
+        m = self.measurement
+        return m is not None and not age_problem(now - m.stamp, self.settings.feature_timeout, 'features')
 
     def joint_positions(self, stamp: float, q: np.ndarray, now: float, publishers: int = 1,
                         sequence: Optional[int] = None) -> str:

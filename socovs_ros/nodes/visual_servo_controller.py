@@ -87,7 +87,8 @@ class VisualServoControllerNode(Node):
         if self.space == 'joint':
             self.joint_pub = self.create_publisher(Float64MultiArray, f'{fixed["joint_controller"]}/commands',
                                                    COMMAND_QOS)
-            self.create_subscription(JointState, 'joint_states', self._on_joint_states, RECORD_QOS)
+            self.joint_states = self.create_subscription(JointState, 'joint_states', self._on_joint_states,
+                                                         RECORD_QOS)
             if fixed['robot_description_file']:
                 self._set_robot(RobotModel.from_urdf(fixed['robot_description_file'], *self.chain))
             else:
@@ -139,9 +140,7 @@ class VisualServoControllerNode(Node):
 
     def _on_timer(self) -> None:
         """The tick at rate_hz; with tick_on_features only while the features are missing or stale."""
-        m, now = self.session.measurement, self._now()
-        if self.settings.tick_on_features and m is not None and 0.0 <= now - m.stamp <= \
-                self.settings.feature_timeout:
+        if self.settings.tick_on_features and self.session.features_fresh(self._now()):
             return    # fresh features: their own ticks command the arm
         self.tick()
 
@@ -213,7 +212,7 @@ class VisualServoControllerNode(Node):
             self.session.reject('joint_states', str(error))
             self.guard.reject('joint_states', str(error))
             return
-        problem = self.session.joint_positions(stamp, q, self._now(), self.count_publishers('joint_states'),
+        problem = self.session.joint_positions(stamp, q, self._now(), self.joint_states.get_publisher_count(),
                                                info.get('publication_sequence_number'))
         if problem:
             self.guard.reject('joint_states', problem)

@@ -140,7 +140,8 @@ def test_a_malformed_robot_section_is_one_line_naming_the_field_and_exit_2(tmp_p
 
 
 def test_joint_space_without_a_robot_and_an_unsupported_urdf_are_refused(tmp_path):
-    no_robot = (CASES / 'exp3_rot60.yaml').read_text().replace('  method: soco\n', '  method: soco\n  space: joint\n')
+    text = (CASES / 'exp3_rot60.yaml').read_text()
+    no_robot = text.replace('  method: soco\n', '  method: soco\n  space: joint\n')
     (tmp_path / 'no_robot.yaml').write_text(no_robot)
     with pytest.raises(ConfigError, match='controller.space: joint space needs a robot: section'):
         load_scenario(tmp_path / 'no_robot.yaml')

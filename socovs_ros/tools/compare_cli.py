@@ -2,9 +2,10 @@
 
     socovs-compare                  # every case and sweep (about 2 minutes): rewrites the doc and figures
     socovs-compare --search-case5   # the seeded sweep for an IBVS local minimum -> docs/case5_search.md
+    socovs-compare --time-to-goal   # SOCO and IBVS under the same limits -> docs/time_to_goal.md
 
 The claims and their criteria are in paper_claims (shared with test/test_paper_claims.py), the
-Markdown in reproduction_doc, the Case 5 search in case5_search.
+Markdown in reproduction_doc, the Case 5 search in case5_search, the time to goal in time_to_goal.
 """
 import os
 import sys
@@ -14,7 +15,9 @@ from socovs_ros.core.errors import ConfigError
 from socovs_ros.tools.case5_search import search_case5
 from socovs_ros.tools.cli import OneLineParser
 from socovs_ros.tools.paper_claims import Runs, evaluate_claims
-from socovs_ros.tools.reproduction_doc import document, write_figures
+from socovs_ros.tools.reproduction_doc import document, machine, write_figures
+from socovs_ros.tools.time_to_goal import markdown as time_to_goal_doc
+from socovs_ros.tools.time_to_goal import study as time_to_goal
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -29,6 +32,8 @@ def main(argv=None) -> int:
     parser.add_argument('--search-case5', action='store_true',
                         help='instead, sweep for an IBVS local minimum: case5_search.md next to --out')
     parser.add_argument('--samples', type=int, default=200, help='poses per sweep of --search-case5')
+    parser.add_argument('--time-to-goal', action='store_true',
+                        help='instead, SOCO and IBVS under the same limits: time_to_goal.md next to --out')
     args = parser.parse_args(argv)
 
     def progress(line):
@@ -40,6 +45,13 @@ def main(argv=None) -> int:
             text = search_case5(args.cases, args.samples, progress)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(text)
+            print(f'wrote {path}')
+            return 0
+        if args.time_to_goal:
+            path = args.out.parent / 'time_to_goal.md'
+            table = time_to_goal(sorted(args.cases.glob('*.yaml')), progress)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(time_to_goal_doc(table, machine()))
             print(f'wrote {path}')
             return 0
         runs = Runs(args.cases, progress)

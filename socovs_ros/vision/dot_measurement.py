@@ -29,6 +29,16 @@ MIN_PLANE_RADIUS_PX = 3
 RECENTRE_PX = 0.5
 #: Measurement stencils kept for reuse (a 40 px dot's takes about 0.1 MB).
 STENCIL_CACHE_BYTES = 16 * 2 ** 20
+#: Why a blob of the frame was not used as a dot, short enough to be drawn beside it (vision.debug_view):
+#: by detection (area, clipped by the border, shape; measured: not whole or not contrasted) and by the
+#: tracker (not one of the target's dots; its area does not fit the pose; unordered: no prior told which
+#: dot it is).
+REJECTIONS = ('small', 'large', 'border', 'elongated', 'not elliptic', 'not convex', 'unmeasured', 'extra',
+              'area', 'unordered')
+#: Blobs narrower than this (px) are speckles, not reported as rejected.
+MIN_REPORTED_PX = 3
+#: At most this many rejected blobs are reported per frame (a cluttered frame has thousands).
+MAX_REPORTED = 200
 
 
 @dataclass
@@ -49,8 +59,10 @@ class DotMeasurer:
         self._stencils, self._stencil_bytes = {}, 0
         self._segmentation = SegmentedMeasurement(options, dark)
 
-    def detect(self, gray: np.ndarray):
-        """Dot-like blobs of the whole frame, and a reason if the frame is too cluttered to use."""
+    def detect(self, gray: np.ndarray, rejected: Optional[list] = None):
+        """Dot-like blobs of the whole frame, and a reason if the frame is too cluttered to use. A list
+        given as `rejected` gets (u, v, tag) of each blob left out (tags: REJECTIONS; speckles of less
+        than MIN_REPORTED_PX across and more than MAX_REPORTED blobs are not reported)."""
         o = self.options
         block = o.block_size or (min(gray.shape) // 2) | 1
         binary = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
@@ -63,40 +75,48 @@ class DotMeasurer:
         cleared = cv2.medianBlur(cv2.medianBlur(binary, 3), 3)
         contours, hierarchy = cv2.findContours(cleared, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
         height, width = gray.shape
-        shapes = []
+        shapes, report = [], rejected if rejected is not None else []
         for contour, links in zip(contours, hierarchy[0] if hierarchy is not None else ()):
             if links[3] < 0 and len(contour) >= 4:     # a blob of min_area_px >= 4 px has 4 corners or more
-                shape = self._dot_shape(contour, width, height)
+                shape, tag = self._dot_shape(contour, width, height)
                 if shape is not None:
                     shapes.append(shape)
+                elif tag and len(report) < MAX_REPORTED:
+                    report.append(tag)
         if len(shapes) > o.max_candidates:
             return [], f'more than {o.max_candidates} dot-like blobs: cluttered or noisy image'
         blobs = [self.measure(gray, centre, a, b, 1.0) for centre, a, b in shapes]
+        if rejected is not None:
+            rejected.extend((*shape[0], 'unmeasured') for shape, blob in zip(shapes, blobs) if blob is None)
         return [blob for blob in blobs if blob is not None], ''
 
     def _dot_shape(self, contour: np.ndarray, width: int, height: int):
-        """(centre, semi-axes a >= b) of a contour that passes area, axis ratio, circularity and convexity
-        and does not touch the image border (a clipped dot is not measurable); else None."""
+        """((centre, semi-axes a >= b), None) of a contour that passes area, axis ratio, circularity and
+        convexity and does not touch the image border (a clipped dot is not measurable); else (None,
+        (u, v, tag) of why not (REJECTIONS), or None for a speckle below MIN_REPORTED_PX)."""
         o = self.options
         x, y, w, h = cv2.boundingRect(contour)
-        if w * h < o.min_area_px or x == 0 or y == 0 or x + w == width or y + h == height:
-            return None           # too small even for its bounding box (a speckle), or clipped
+        if w * h < o.min_area_px:       # too small even for its bounding box (a speckle)
+            return None, (x + w / 2, y + h / 2, 'small') if min(w, h) >= MIN_REPORTED_PX else None
+        if x == 0 or y == 0 or x + w == width or y + h == height:
+            return None, (x + w / 2, y + h / 2, 'border')      # clipped
         m = cv2.moments(contour)
         area = m['m00']     # of the polygon through the boundary pixels' centres: the pixels' count by
         pixels = area + 0.5 * cv2.arcLength(contour, True) + 1     # Pick's theorem (a 4 px dot: 12, not 7)
+        centre = (x + w / 2, y + h / 2) if area <= 0 else (m['m10'] / area, m['m01'] / area)
         if pixels < o.min_area_px or area > o.max_area_fraction * width * height:
-            return None
+            return None, (*centre, 'small' if pixels < o.min_area_px else 'large')
         # eigenvalues of the covariance of the blob (times its area): the ellipse of equal moments
         half_trace, det = (m['mu20'] + m['mu02']) / 2, m['mu20'] * m['mu02'] - m['mu11'] ** 2
         root = np.sqrt(max(half_trace ** 2 - det, 0.0))
         low, high = half_trace - root, half_trace + root
         if low <= 0 or high > o.max_axis_ratio ** 2 * low:
-            return None
+            return None, (*centre, 'elongated')
         if area * area / (4.0 * np.pi * np.sqrt(det)) < o.min_circularity:
-            return None
+            return None, (*centre, 'not elliptic')
         if area < o.min_convexity * cv2.contourArea(cv2.convexHull(contour)):
-            return None
-        return np.array([m['m10'], m['m01']]) / area, 2 * np.sqrt(high / area), 2 * np.sqrt(low / area)
+            return None, (*centre, 'not convex')
+        return (np.array(centre), 2 * np.sqrt(high / area), 2 * np.sqrt(low / area)), None
 
     def measure(self, gray: np.ndarray, centre: np.ndarray, a: float, b: float, margin: float):
         """Sub-pixel centroid, coverage area and semi-axes of the dot near `centre` (semi-axes a, b

@@ -139,6 +139,61 @@ TRACKER = (
          '(after it was measured) order the dots only this long (s); later the dots are detected from '
          'scratch',
          (0.0, 60.0)),
+    Spec('debug_desired_features', ARRAY, '[u1, v1, u2, v2, ...] undistorted px: the desired features s* '
+         'drawn on ~/debug_image (the tracker does not know the goal: give the controller\'s); unset or []: '
+         'not drawn'),
+    Spec('debug_image_bounds', ARRAY, '[u_min, v_min, u_max, v_max] undistorted px: the image bounds of the '
+         'visibility constraint (3.22) drawn on ~/debug_image (the controller\'s image_bounds); unset or []: '
+         'not drawn'),
+    # the tracker's options (vision.tracker.TrackerOptions, the same defaults; vision.tracker_parameters):
+    # node parameters and socovs-track flags (--min-area-px ...)
+    Spec('pose_method', 'auto', 'pose estimation: auto (IPPE for a planar target, else SQPnP), or one '
+         'method; ippe and homography need a coplanar target',
+         choices=('auto', 'ippe', 'homography', 'sqpnp', 'iterative')),
+    Spec('threshold_offset', 20.0, 'detection: dot pixels are this many grey levels beyond the local mean; '
+         'lower it for faint prints, raise it when noise makes speckles', (0.0, 255.0)),
+    Spec('block_size', 0, 'detection: adaptive-threshold window (odd px); 0: half the image\'s smaller side. '
+         'Smaller when the lighting varies over short distances', (0, 65535)),
+    Spec('min_contrast', 20.0, 'grey levels between a dot\'s interior and its surroundings; lower it for '
+         'dim, low-contrast images', (0.0, 255.0)),
+    Spec('min_area_px', 12.0, 'detection: blobs of fewer pixels are not dots (12: a dot 4 px across); raise '
+         'it to ignore small clutter when the dots are large', (0.0, 1e7)),
+    Spec('max_area_fraction', 0.25, 'detection: blobs larger than this fraction of the image are not dots',
+         (0.0, 1.0)),
+    Spec('min_circularity', 0.96, 'detection: area over that of the ellipse of equal moments (1 for any '
+         'ellipse); lower it for blurred or JPEG-damaged dots', (0.0, 1.0)),
+    Spec('min_convexity', 0.8, 'detection: area over that of the convex hull (thin dots\' pixel steps: about '
+         '0.85)', (0.0, 1.0)),
+    Spec('max_axis_ratio', 4.0, 'detection: major over minor axis (4: a dot seen 75° off its normal); raise '
+         'it for steeper views', (1.0, 100.0)),
+    Spec('max_candidates', 64, 'more dot-like blobs than this: the image is reported cluttered; raise it for '
+         'busy backgrounds (each candidate costs a measurement)', (1, 100000)),
+    Spec('max_foreign_coverage', 0.35, 'measurement: a pixel of the centroid\'s disc 1.5 px outside the dot '
+         'this far towards the dot\'s level (of its contrast) is something else, measured without it',
+         (0.0, 1.0)),
+    Spec('max_background_deviation', 0.25, 'measurement: a ring pixel this far from the background plane (of '
+         'the contrast) is not background (text, a print edge); raise it for noisy images', (0.0, 1.0)),
+    Spec('min_background_fraction', 0.25, 'measurement beside something else: fewer ring pixels of '
+         'background than this fraction and the dot is not measured (occluded; a dot in a print\'s corner: '
+         'about 0.4)', (0.0, 1.0)),
+    Spec('max_diameter_mismatch_px', 0.6, 'a dot whose equivalent diameter differs this much (px) from the '
+         'pose\'s, relative to the median dot, is reported lost (cut by an occluder); raise it for '
+         'non-planar targets with rough intrinsics', (0.0, 1000.0)),
+    Spec('focal_uncertainty_rel', 0.2, '|f/f_true - 1| bound of the focal length (as the controller\'s '
+         'uncertainty_focal_rel): a non-planar target keeps a dot whose area fits a focal length within it',
+         (0.0, 0.99)),
+    Spec('edge_px', 3, 'measurement: the centroid disc reaches this far (px) beyond the dot (edge, blur); '
+         'raise it for strong blur', (0, 100)),
+    Spec('ring_px', 3, 'measurement: width (px) of the background ring around that disc', (1, 100)),
+    Spec('search_margin_px', 1.5, 'tracking: how far (px) a dot may be off its predicted position; raise it '
+         'for fast or jerky motion', (0.0, 1000.0)),
+    Spec('max_reprojection_error', 0.15, 'pose: RMS reprojection error over the dots\' RMS distance from '
+         'their centroid above which the pose fails (a wrong order or detection)', (0.0, 10.0)),
+    Spec('correct_perspective_bias', True, 'remove the perspective bias of each centroid (the centre of a '
+         'circle\'s image ellipse is not the image of its centre)'),
+    Spec('bias_iterations', 1, 'rounds of bias removal and pose refinement from scratch', (0, 20)),
+    Spec('max_saturated_fraction', 0.5, 'an image with more of its pixels at 255 is reported saturated',
+         (0.0, 1.0)),
 )
 
 #: mock_camera_robot

@@ -25,7 +25,7 @@ A dot that is not found is reported lost (NaN), never replaced by a guess.
 import math
 import statistics
 import time
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Optional
 
 import cv2
@@ -107,6 +107,15 @@ class TrackerOptions:
         return self
 
 
+def check_options(options: TrackerOptions, target: DotTarget) -> TrackerOptions:
+    """The options, validated (ConfigError, one line) also against the target (a coplanar one for the
+    pose methods that need it)."""
+    options.validate()
+    if options.pose_method in ('ippe', 'homography') and not target.planar:
+        raise ConfigError(f'pose_method: {options.pose_method} needs a coplanar target')
+    return options
+
+
 @dataclass
 class TrackResult:
     """Outcome of one frame. points_px: UNDISTORTED pixels in target order, NaN where lost."""
@@ -118,6 +127,8 @@ class TrackResult:
     pose: Optional[PoseEstimate]
     time_ms: float
     image_points_px: np.ndarray      # (n, 2) measured centroids in the (distorted) image, NaN where lost
+    rejected: list = field(default_factory=list)   # (u, v, tag) distorted px of each blob that was not
+    #                                                used as a dot, tag: dot_measurement.REJECTIONS
 
     @staticmethod
     def nothing(n: int, status: str, reason: str, time_ms: float = 0.0) -> 'TrackResult':
@@ -136,14 +147,16 @@ class DotTracker:
                 raise ConfigError(f'tracker option {key}: unknown (expected one of '
                                   f'{", ".join(sorted(names))})')
         self.target = target
-        self.options = replace(TrackerOptions(), **options).validate()
-        if self.options.pose_method in ('ippe', 'homography') and not target.planar:
-            raise ConfigError(f'pose_method: {self.options.pose_method} needs a coplanar target')
         self.camera = camera
-        self.measurer = DotMeasurer(self.options, target.polarity == 'dark_on_light')
-        self._size_order = SizeOrder(target, self.options.pose_method, self.options.max_reprojection_error) \
-            if target.distinct_sizes else None
+        self.set_options(replace(TrackerOptions(), **options))
         self.reset()
+
+    def set_options(self, options: TrackerOptions) -> None:
+        """New options (validated, ConfigError if bad: `check_options`); the track survives."""
+        self.options = check_options(options, self.target)
+        self.measurer = DotMeasurer(options, self.target.polarity == 'dark_on_light')
+        self._size_order = SizeOrder(self.target, options.pose_method, options.max_reprojection_error) \
+            if self.target.distinct_sizes else None
 
     def set_camera(self, camera: PinholeCamera):
         """New intrinsics (e.g. from a CameraInfo); the track survives unless the image size changes."""
@@ -166,7 +179,23 @@ class DotTracker:
 
     # ------------------------------------------------------------------ frame
     def process(self, image: np.ndarray, encoding: str = 'mono8', pose_hint=None) -> TrackResult:
-        """Track one image. `pose_hint` (T_camera_target 4x4) replaces the previous frame as the prior."""
+        """Track one image. `pose_hint` (T_camera_target 4x4) replaces the previous frame as the prior.
+        The result lists the blobs that were not used as dots and why (`TrackResult.rejected`)."""
+        self._rejected, self._candidates, self._used = [], [], []
+        result = self._process(image, encoding, pose_hint)
+        used = {id(b) for b in self._used if b is not None}
+        tag = 'extra' if self._used else 'unordered'
+        result.rejected = self._rejected + [(*b.centroid.tolist(), tag) for b in self._candidates
+                                            if id(b) not in used]
+        return result
+
+    def _detect(self, gray: np.ndarray):
+        """`DotMeasurer.detect` of the whole frame; the frame's rejections and candidates kept."""
+        candidates, clutter = self.measurer.detect(gray, self._rejected)
+        self._candidates = candidates
+        return candidates, clutter
+
+    def _process(self, image: np.ndarray, encoding: str, pose_hint) -> TrackResult:
         start = time.perf_counter()
         gray, reason = self._check_image(image, encoding)
         if gray is None:
@@ -183,12 +212,12 @@ class DotTracker:
                 reason = self._check_exposure(gray)
                 if reason:
                     return self._result('bad_image', reason, start)
-                blobs, start_pose, reason = self._order(gray, self.measurer.detect(gray)[0], predicted)
+                blobs, start_pose, reason = self._order(gray, self._detect(gray)[0], predicted)
         else:
             reason = self._check_exposure(gray)
             if reason:
                 return self._result('bad_image', reason, start)
-            candidates, clutter = self.measurer.detect(gray)
+            candidates, clutter = self._detect(gray)
             if pose_hint is not None:
                 hint = np.asarray(pose_hint, dtype=float)
                 blobs, start_pose, reason = self._order(gray, candidates, self.project(hint))
@@ -257,6 +286,7 @@ class DotTracker:
     def _finish(self, blobs: list, start: float, start_pose: Optional[np.ndarray]) -> TrackResult:
         """Pose (from start_pose, else the last one, else from scratch), checks and the new track state."""
         n = len(self.target.points)
+        self._used = list(blobs)
         found = np.array([b is not None for b in blobs])
         image_px = np.array([b.centroid if b is not None else (np.nan, np.nan) for b in blobs])
         start_pose = self._pose if start_pose is None else start_pose
@@ -264,6 +294,7 @@ class DotTracker:
         occluded = self._occluded(blobs, image_px, points, pose) if found.all() and pose is not None \
             and not pose.failure else found & False
         if occluded.any():     # measured without the dots whose area the pose does not explain
+            self._rejected.extend((*image_px[i].tolist(), 'area') for i in np.flatnonzero(occluded))
             blobs = [None if odd else b for b, odd in zip(blobs, occluded)]
             found, image_px[occluded] = found & ~occluded, np.nan
             points, pose = self._measure_pose(image_px, found, start_pose)

@@ -1,5 +1,9 @@
 """feature_tracker built in-process: features in target order with the image header, lost, bad input."""
+import re
 import time
+from pathlib import Path
+
+import cv2
 
 import numpy as np
 import pytest
@@ -17,18 +21,22 @@ from socovs_ros.nodes import conversions as c
 from socovs_ros.nodes.feature_tracker import FeatureTrackerNode
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.vision.renderer import render_target
+from socovs_ros.vision.target import load_target
 
 TARGET, SCENARIO = dot_target('case1_general', '')
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class TrackerHarness:
     def __init__(self, context, hint, extra=()):
         self.context = context
-        xyz, rpy = xyz_rpy_deg_from_transform(hint)
+        hinted = []
+        if hint is not None:
+            xyz, rpy = xyz_rpy_deg_from_transform(hint)
+            hinted = [Parameter('initial_pose_hint', value=[float(v) for v in np.concatenate((xyz, rpy))])]
         self.node = FeatureTrackerNode(context=self.context, parameter_overrides=[
-            Parameter('scenario', value='case1_general'),
-            Parameter('initial_pose_hint', value=[float(v) for v in np.concatenate((xyz, rpy))]), *extra])
+            Parameter('scenario', value='case1_general'), *hinted, *extra])
         self.probe = rclpy.create_node('probe', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -247,3 +255,76 @@ def test_the_opt_in_debug_image_shows_the_found_dots(tracker):
         h.send(T_target_camera=SCENARIO.initial_pose)
     spin_until(h, lambda: len(images) > 1, timeout=0.5)
     assert len(images) == 1 and len(h.features) == 3
+
+
+def test_the_debug_image_shows_a_rejected_distractor_the_desired_features_and_the_bounds(tracker):
+    from rclpy.qos import qos_profile_sensor_data
+    from socovs_ros.vision.debug_view import COLOURS, REJECTED_HALF_SIDE_PX, REJECTION_COLOURS
+    desired = [200.0, 200.0, 312.0, 200.0, 312.0, 312.0, 200.0, 312.0]
+    bounds = [10.0, 20.0, 500.0, 490.0]
+    h = tracker(extra=[Parameter('debug_image', value=True), Parameter('debug_image_bounds', value=bounds),
+                       Parameter('debug_desired_features', value=desired)])
+    images = []
+    h.probe.create_subscription(Image, 'feature_tracker/debug_image', images.append, qos_profile_sensor_data)
+    assert spin_until(h, lambda: h.node.debug_pub.get_subscription_count() > 0)
+    frame = render_target(SCENARIO.camera, TARGET, invert_transform(SCENARIO.initial_pose)).image.copy()
+    cv2.circle(frame, (440, 440), 15, 40, -1, cv2.LINE_AA)      # a fifth dot: not one of the target's
+    h.send(image_msg=c.image_to_msg(frame, h.header()))
+    assert h.statuses[-1].message == 'ok', c.diagnostic_values(h.statuses[-1])
+    assert spin_until(h, lambda: images)
+    pixels = c.image_from_msg(images[-1])
+    r = REJECTED_HALF_SIDE_PX
+    extra = np.all(pixels == np.array(REJECTION_COLOURS['extra'], np.uint8), axis=2)
+    assert extra[440 - r:440 + r + 1, 440 - r].all() and not extra[:300].any()
+    magenta = np.all(pixels == np.array(COLOURS['desired'], np.uint8), axis=2)
+    for u, v in np.reshape(desired, (4, 2)).astype(int):
+        assert magenta[v - 7:v + 8, u - 7:u + 8].sum() >= 12
+    yellow = np.all(pixels == np.array(COLOURS['bounds'], np.uint8), axis=2)
+    assert yellow[20, 100:400].all() and yellow[100:400, 500].all() and not yellow[25:480, 15:495].any()
+    # a bad overlay is refused with its reason; the node keeps publishing
+    result = h.node.set_parameters([Parameter('debug_image_bounds', value=[10.0, 20.0, 5.0, 490.0])])[0]
+    assert not result.successful and 'u_min < u_max' in result.reason
+    h.send(T_target_camera=SCENARIO.initial_pose)
+    assert h.statuses[-1].message == 'ok'
+
+
+def test_a_tracker_option_changes_what_is_found_live_and_a_bad_value_is_refused(tracker):
+    """The paper's target of four dot sizes (20-32 px across here: 310-800 px²), found by size without a
+    prior (prior_timeout 0): min_area_px 500 leaves fewer than four, lost; 12 finds all four."""
+    crs = CONFIG / 'targets' / 'crs_a255_dots.yaml'
+    target = load_target(crs)
+    T_camera_target = transform_from_xyz_rpy_deg([0.002, 0.001, 0.2], [10, 5, 20])
+    frame = render_target(SCENARIO.camera, target, T_camera_target).image
+
+    def send():
+        h.send(image_msg=c.image_to_msg(frame, h.header()))
+        return h.statuses[-1].message, c.diagnostic_values(h.statuses[-1])['reason']
+
+    options = [Parameter('target_file', value=str(crs)), Parameter('prior_timeout', value=0.0),
+               Parameter('min_area_px', value=500.0)]
+    h = tracker(hint=None, extra=options)
+    status, reason = send()
+    assert status == 'lost' and re.search('found [123] dot-like blobs for 4', reason), reason
+    assert all(r.successful for r in h.node.set_parameters([Parameter('min_area_px', value=12.0)]))
+    assert send()[0] == 'ok'
+    assert send()[0] == 'ok'                   # tracking: the windows, not a detection
+    assert all(r.successful for r in h.node.set_parameters([Parameter('min_area_px', value=500.0)]))
+    assert send()[0] == 'lost'                 # the track restarts: the option applies at once
+    for bad, why in ((Parameter('min_area_px', value=-1.0), 'out of range'),
+                     (Parameter('block_size', value=10), 'block_size: expected an odd integer'),
+                     (Parameter('pose_method', value='dlt'), 'pose_method: expected one of')):
+        result = h.node.set_parameters([bad])[0]
+        assert not result.successful and why in result.reason, result.reason
+    assert h.node.get_parameter('min_area_px').value == 500.0 and send()[0] == 'lost'   # still running
+    assert all(r.successful for r in h.node.set_parameters([Parameter('min_area_px', value=12.0)]))
+    assert send()[0] == 'ok'
+
+
+def test_an_out_of_range_or_misspelt_option_at_start_up_is_one_line(ros_contexts):
+    from socovs_ros.core.errors import ConfigError
+    context = ros_contexts()
+    for override, message in ((Parameter('max_axis_ratio', value=0.5), 'max_axis_ratio'),
+                              (Parameter('min_aera_px', value=30.0), "did you mean 'min_area_px'")):
+        with pytest.raises(ConfigError, match=message):
+            FeatureTrackerNode(context=context, parameter_overrides=[
+                Parameter('scenario', value='case1_general'), override])

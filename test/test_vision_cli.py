@@ -11,6 +11,7 @@ import pytest
 
 from socovs_ros.core.pose import invert_transform, transform_from_xyz_rpy_deg, xyz_rpy_deg_from_transform
 from socovs_ros.vision.camera_info import load_camera_info
+from socovs_ros.vision.debug_view import REJECTION_COLOURS
 from socovs_ros.vision.renderer import RenderOptions, render_target
 from socovs_ros.vision.target import load_target, load_target_or_case, target_yaml
 
@@ -87,6 +88,36 @@ def test_bad_files_and_arguments_one_line_exit_2(image_file, tmp_path, case):
     }[case]
     done = run(*args)
     assert done.returncode == 2
+    assert len(done.stderr.strip().splitlines()) == 1 and 'Traceback' not in done.stderr
+
+
+def test_a_tracker_option_flag_changes_what_is_found(image_file, tmp_path):
+    """--min-area-px (the feature_tracker parameter min_area_px) above the two smaller dots' areas
+    (about 600 and 880 px² at 0.2 m) leaves two dot-like blobs: lost, exit 1; the debug image shows them
+    rejected as 'small'."""
+    path, rendered = image_file
+    out, debug = tmp_path / 'out.json', tmp_path / 'debug.png'
+    done = run(path, '--camera-info', CAMERA_INFO, '--target', TARGET, '--json', out, '--min-area-px', 1000,
+               '--debug-image', debug)
+    assert done.returncode == 1 and 'found 2 dot-like blobs' in done.stdout, done.stdout + done.stderr
+    drawn = cv2.imread(str(debug))
+    small = np.all(drawn == np.array(REJECTION_COLOURS['small'], np.uint8), axis=2)
+    for u, v in np.round(rendered.centres_px[:2]).astype(int):
+        assert small[v - 6:v + 7, u - 6:u + 7].sum() >= 10
+
+
+@pytest.mark.parametrize('flags, message', [
+    (('--min-area-px', '-1'), 'min_area_px: -1.0 is out of range [0, 1e+07]'),
+    (('--block-size', '10'), 'block_size: expected an odd integer >= 3'),
+    (('--edge-px', '2.5'), "argument --edge-px: invalid int value: '2.5'"),
+    (('--correct-perspective-bias', 'maybe'), 'argument --correct-perspective-bias: invalid'),
+    (('--pose-method', 'dlt'), 'argument --pose-method: invalid choice'),
+    (('--min-aera-px', '30'), 'unrecognized arguments: --min-aera-px 30; did you mean --min-area-px?'),
+])
+def test_a_bad_tracker_option_flag_exits_2_in_one_line(image_file, flags, message):
+    path, _ = image_file
+    done = run(path, '--camera-info', CAMERA_INFO, '--target', TARGET, *flags)
+    assert done.returncode == 2 and message in done.stderr, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and 'Traceback' not in done.stderr
 
 

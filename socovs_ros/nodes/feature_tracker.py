@@ -18,8 +18,17 @@ diagnostic_aggregator) with hardware_id the camera's frame_id (from its CameraIn
 
 `~/debug_image` (sensor_msgs/Image bgr8, sensor-data QoS, the image's header), opt-in with
 `debug_image: true`, drawn only while something subscribes and at most `debug_image_rate` per
-second: the frame with each found dot circled and numbered, the model reprojected from the pose and
-the status with its reason (vision.debug_view); view it in rqt_image_view or Foxglove.
+second: the frame with each found dot circled and numbered, the model reprojected from the pose, the
+blobs the frame did not use as dots with why (colour-coded), the status with its reason, and, when the
+`debug_desired_features` (s*) and `debug_image_bounds` ((3.22)) parameters are given (the tracker does
+not know the goal: give it the controller's), those too (vision.debug_view); view it in rqt_image_view
+or Foxglove.
+
+The tracker's options (vision.tracker.TrackerOptions: detection thresholds, dot size and shape limits,
+measurement, occlusion tolerance, pose) are parameters of the same names (core.schema.TRACKER,
+vision.tracker_parameters), all live: a change is validated (its range, the options together, the
+target) and takes effect at the next image (the track restarts from the last good pose, so the
+detection options apply at once); a refused one leaves the old value, and the node runs on.
 
 Reacquisition (`vision.session.TrackingSession`): the dots are ordered by a prior only while it is
 recent (`prior_timeout`): the `initial_pose_hint` for that long after the first CameraInfo, the last
@@ -29,6 +38,7 @@ than guessed).
 """
 import math
 import sys
+from dataclasses import asdict
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -47,10 +57,11 @@ from socovs_ros.nodes.conversions import (RECORD_QOS, CameraInfoReader, InputGua
 from socovs_ros.nodes.parameters import LiveParameters, declare
 from socovs_ros.nodes.runtime import run
 from socovs_ros.nodes.targets import dot_target
-from socovs_ros.vision.debug_view import debug_image
+from socovs_ros.vision.debug_view import check_overlays, debug_image
 from socovs_ros.vision.encodings import ENCODINGS, ImageFormatError, image_from_buffer
 from socovs_ros.vision.session import TrackingSession
-from socovs_ros.vision.tracker import DotTracker
+from socovs_ros.vision.tracker import DotTracker, TrackerOptions
+from socovs_ros.vision.tracker_parameters import tracker_options
 
 OUTPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -66,7 +77,8 @@ class FeatureTrackerNode(Node):
         self.target, _ = dot_target(fixed['scenario'], fixed['target_file'])
         hint = pose_parameter(fixed['initial_pose_hint'], 'initial_pose_hint')
         self.hint = None if hint is None else invert_transform(hint)      # T_camera_target
-        self.params = LiveParameters(self, [s for s in TRACKER if not s.read_only], dict, lambda values: None)
+        self.params = LiveParameters(self, [s for s in TRACKER if not s.read_only], self._options,
+                                     self._apply_options)
         self.camera_info = CameraInfoReader()
         self.tracker, self.session = None, None
         self.counts = {'images': 0, 'ok': 0}
@@ -84,6 +96,20 @@ class FeatureTrackerNode(Node):
         self.create_subscription(Image, 'camera/image_raw', self._on_image, qos_profile_sensor_data)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
+    def _options(self, values: dict) -> TrackerOptions:
+        """The tracker's options from the parameters (ConfigError: the set is refused); the debug
+        overlays checked."""
+        check_overlays(values['debug_desired_features'], values['debug_image_bounds'],
+                       len(self.target.points))
+        return tracker_options(values, self.target)
+
+    def _apply_options(self, options: TrackerOptions) -> None:
+        """New options take effect at the next image: the track restarts (from the last good pose, within
+        prior_timeout), so that the detection options apply at once."""
+        if self.tracker is not None and options != self.tracker.options:
+            self.tracker.set_options(options)
+            self.tracker.reset()
+
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
@@ -96,7 +122,7 @@ class FeatureTrackerNode(Node):
             self.guard.reject('camera_info', str(error))
             return
         if self.tracker is None:
-            self.tracker = DotTracker(self.target, self.camera_info.camera)
+            self.tracker = DotTracker(self.target, self.camera_info.camera, **asdict(self.params.settings))
             # the hint is valid for prior_timeout from the first calibration, not from the node's start:
             # a camera driver (or the mock) that comes up seconds later must not find it expired
             self.session = TrackingSession(self.tracker, self.hint, self._now())
@@ -145,11 +171,18 @@ class FeatureTrackerNode(Node):
                   'prior': prior}
         self._publish_status(ok, result.reason if ok else f'{result.status}: {result.reason}', stamp, now,
                              values)
-        period = 1.0 / self.params.values['debug_image_rate']
-        if self.debug_pub is not None and now - self.last_debug >= period and \
-                self.debug_pub.get_subscription_count() > 0:
-            self.last_debug = now
-            self.debug_pub.publish(image_to_msg(debug_image(image, result, self.tracker), msg.header, 'bgr8'))
+        self._publish_debug(image, result, msg.header, now)
+
+    def _publish_debug(self, image: np.ndarray, result, header, now: float) -> None:
+        """~/debug_image, when enabled, subscribed and not drawn within 1 / debug_image_rate."""
+        values = self.params.values
+        if self.debug_pub is None or now - self.last_debug < 1.0 / values['debug_image_rate'] or \
+                self.debug_pub.get_subscription_count() == 0:
+            return
+        self.last_debug = now
+        drawn = debug_image(image, result, self.tracker, values['debug_desired_features'] or None,
+                            values['debug_image_bounds'] or None)
+        self.debug_pub.publish(image_to_msg(drawn, header, 'bgr8'))
 
     def _publish_status(self, ok: bool, reason: str, stamp: float, now: float, values: dict) -> None:
         values = {'stamp': f'{stamp:.9f}', 'received': f'{now:.9f}', 'reason': reason,

@@ -26,6 +26,7 @@ import csv
 import json
 import re
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import cv2
@@ -37,10 +38,11 @@ from socovs_ros.tools.cli import OneLineParser
 from socovs_ros.tools.track_sources import BAG_TARGET, Bag, Frame, read_image, sequence_files, sequence_frames
 from socovs_ros.vision.camera_info import load_camera_info
 from socovs_ros.vision.debug_view import debug_image
-from socovs_ros.vision.pose_estimation import POSE_METHODS, estimate_pose, undistort_pixels
+from socovs_ros.vision.pose_estimation import estimate_pose, undistort_pixels
 from socovs_ros.vision.session import TrackingSession
 from socovs_ros.vision.target import load_target_or_case
 from socovs_ros.vision.tracker import DotTracker, TrackResult
+from socovs_ros.vision.tracker_parameters import OPTION_SPECS, tracker_options
 
 CONTACT_SHEET_FRAMES = 48
 CONTACT_SHEET_COLUMNS = 6
@@ -213,11 +215,45 @@ def _parser():
                         f'file (config/cases/); default for a bag: the {BAG_TARGET} in its directory')
     parser.add_argument('--hint', metavar='POSE|POINTS', help='x,y,z,roll,pitch,yaw_deg of the target in the '
                         'camera, or u0,v0,u1,v1,... (image points in target order): orders identical dots')
-    parser.add_argument('--pose-method', choices=POSE_METHODS, default='auto', help='pose estimation method')
     parser.add_argument('--json', metavar='OUT', help='one image: write the result as JSON')
     parser.add_argument('--debug-image', metavar='OUT.png',
                         help='one image: write the image with what was found drawn on it')
+    _add_option_flags(parser)
     return parser
+
+
+def _add_option_flags(parser) -> None:
+    """One flag per tracker option, from its Spec (vision.tracker_parameters.OPTION_SPECS: the
+    feature_tracker parameter of the same name): --min-area-px 30, --correct-perspective-bias false."""
+    group = parser.add_argument_group('tracker options (the feature_tracker node\'s parameters of the same '
+                                      'names, docs/parameters.md)')
+    for spec in OPTION_SPECS:
+        kind = type(spec.default)
+        allowed = f', in [{spec.range[0]:g}, {spec.range[1]:g}]' if spec.range else ''
+        text = f'{spec.description} (default {_default(spec.default)}{allowed})'
+        group.add_argument('--' + spec.name.replace('_', '-'), dest=spec.name, type=_FLAG_TYPES[kind],
+                           choices=spec.choices or None,
+                           metavar=None if spec.choices else kind.__name__.upper(),
+                           help=text.replace('%', '%%'))
+
+
+def _default(value) -> str:
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def _boolean(text: str) -> bool:
+    if text.lower() not in ('true', 'false'):
+        raise ValueError(text)
+    return text.lower() == 'true'
+
+
+_FLAG_TYPES = {bool: _boolean, int: int, float: float, str: str}
+
+
+def _options(args, target):
+    """The tracker's options from the flags given (the others: their defaults); ConfigError if bad."""
+    return tracker_options({s.name: getattr(args, s.name) for s in OPTION_SPECS
+                            if getattr(args, s.name) is not None}, target)
 
 
 def main(argv=None) -> int:
@@ -236,7 +272,7 @@ def main(argv=None) -> int:
         camera = load_camera_info(args.camera_info) if args.camera_info else (bag.camera() if bag else None)
         if camera is None:
             raise ConfigError('--camera-info: required' + (' (the bag has no CameraInfo)' if bag else ''))
-        tracker = DotTracker(target, camera, pose_method=args.pose_method)
+        tracker = DotTracker(target, camera, **asdict(_options(args, target)))
         hint = parse_hint(args.hint, target, camera) if args.hint else None
         if args.image:
             image, encoding = read_image(args.image)

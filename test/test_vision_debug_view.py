@@ -111,3 +111,20 @@ def test_bad_overlays_are_refused_in_one_line(desired, bounds, message):
         check_overlays(desired, bounds, 4)
     check_overlays(DESIRED.ravel().tolist(), BOUNDS, 4)
     check_overlays([], [], 4)
+
+
+def test_a_busy_frame_frames_every_rejected_blob_and_counts_them_by_reason_on_the_bottom_line():
+    rendered, image = scene()
+    bars = [(40 + 40 * k, 460) for k in range(14)]             # 14 more elongated blobs along the bottom
+    for centre in bars:
+        cv2.ellipse(image, (centre[0], centre[1] - 20), (12, 2), 90, 0, 360, 40, -1, cv2.LINE_AA)
+    tracker = DotTracker(CRS, FIREFLY)
+    result = tracker.process(image, pose_hint=rendered.T_camera_target)
+    elongated = [(u, v) for u, v, tag in result.rejected if tag == 'elongated']
+    assert result.status == 'ok' and len(elongated) == 15, result.rejected
+    canvas = debug_image(image, result, tracker)
+    for u, v in elongated:
+        assert square_drawn(canvas, (int(round(u)), int(round(v))), REJECTION_COLOURS['elongated'])
+    legend = canvas[-14:]
+    assert is_colour(legend, REJECTION_COLOURS['elongated']).sum() > 20
+    assert is_colour(legend, REJECTION_COLOURS['extra']).sum() > 5

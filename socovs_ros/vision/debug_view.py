@@ -3,7 +3,8 @@ contact sheet, and the feature_tracker node's opt-in ~/debug_image in rqt_image_
 
 Drawn (colours BGR, `COLOURS`): each found dot circled and numbered (its index in the target, green),
 the model reprojected from the pose (+, red), each blob the frame did not use as a dot in a square with
-its reason (`TrackResult.rejected`, one colour per reason: `REJECTION_COLOURS`), the desired features
+its reason (`TrackResult.rejected`, one colour per reason: `REJECTION_COLOURS`; their counts by reason
+along the bottom line), the desired features
 s* when given (diamonds numbered like the dots, magenta), the image bounds of the visibility constraint
 (3.22) when given (yellow), and the status with its reason on the first line (red). The desired features
 and the bounds are undistorted pixels (as the controller uses them), drawn where they are in the
@@ -26,6 +27,11 @@ REJECTION_COLOURS = dict(zip(REJECTIONS, (
     (0, 128, 255), (0, 64, 160), (128, 128, 128), (255, 255, 0), (160, 160, 0), (200, 200, 80),
     (255, 128, 128), (255, 0, 0), (128, 0, 255), (255, 160, 0))))
 REJECTED_HALF_SIDE_PX = 5
+#: Reasons the tracker gives (not the detection's shape tests): always tagged beside their blob.
+TRACKER_REJECTIONS = ('unmeasured', 'extra', 'area', 'unordered')
+#: More rejected blobs than this (a busy background): only those of TRACKER_REJECTIONS are tagged, the
+#: others only framed; the counts by reason are along the bottom line.
+MAX_TAGGED = 12
 #: Points per edge of the bounds rectangle (a curve in a distorted image).
 BOUNDS_SAMPLES = 16
 
@@ -38,8 +44,10 @@ def debug_image(image: np.ndarray, result: TrackResult, tracker: DotTracker,
     canvas = _colour_canvas(image)
     if bounds_px is not None and len(bounds_px) == 4:
         _draw_bounds(canvas, tracker.camera, bounds_px)
+    few = len(result.rejected) <= MAX_TAGGED
     for u, v, tag in result.rejected:
-        _draw_rejected(canvas, u, v, tag)
+        _draw_rejected(canvas, u, v, tag, few or tag in TRACKER_REJECTIONS)
+    _draw_legend(canvas, result.rejected)
     if desired_px is not None and len(desired_px) >= 2:
         desired = _distorted(tracker.camera, np.asarray(desired_px, dtype=float).reshape(-1, 2))
         for i, point in enumerate(desired):
@@ -81,12 +89,26 @@ def _colour_canvas(image: np.ndarray) -> np.ndarray:
         np.ascontiguousarray(image[..., :3])
 
 
-def _draw_rejected(canvas: np.ndarray, u: float, v: float, tag: str) -> None:
-    """A square around a rejected blob and its reason beside it, in the reason's colour."""
+def _draw_rejected(canvas: np.ndarray, u: float, v: float, tag: str, tagged: bool) -> None:
+    """A square around a rejected blob and (`tagged`) its reason beside it, in the reason's colour."""
     colour = REJECTION_COLOURS.get(tag, (255, 255, 255))
     x, y, r = int(round(u)), int(round(v)), REJECTED_HALF_SIDE_PX
     cv2.rectangle(canvas, (x - r, y - r), (x + r, y + r), colour, 1, cv2.LINE_8)
-    cv2.putText(canvas, tag, (x + r + 2, y + r), cv2.FONT_HERSHEY_SIMPLEX, 0.35, colour, 1, cv2.LINE_AA)
+    if tagged:
+        cv2.putText(canvas, tag, (x + r + 2, y + r), cv2.FONT_HERSHEY_SIMPLEX, 0.35, colour, 1, cv2.LINE_AA)
+
+
+def _draw_legend(canvas: np.ndarray, rejected: list) -> None:
+    """The count of rejected blobs by reason, each in its colour, along the bottom line."""
+    counts = {}
+    for *_, tag in rejected:
+        counts[tag] = counts.get(tag, 0) + 1
+    x, y = 5, canvas.shape[0] - 6
+    for tag in sorted(counts, key=lambda t: -counts[t]):
+        text = f'{counts[tag]} {tag}'
+        colour = REJECTION_COLOURS.get(tag, (255, 255, 255))
+        cv2.putText(canvas, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.35, colour, 1, cv2.LINE_8)
+        x += cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.35, 1)[0][0] + 8
 
 
 def _label(canvas: np.ndarray, point: np.ndarray, text: str, colour: tuple, marker: int,

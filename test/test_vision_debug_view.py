@@ -38,6 +38,11 @@ def is_colour(canvas, colour) -> np.ndarray:
     return np.all(canvas == np.array(colour, dtype=np.uint8), axis=2)
 
 
+def near_colour(canvas, colour, tolerance=60) -> np.ndarray:
+    """Pixels within `tolerance` of the colour in every channel (text: OpenCV 5 anti-aliases it)."""
+    return np.all(np.abs(canvas.astype(int) - np.array(colour)) <= tolerance, axis=2)
+
+
 def square_drawn(canvas, centre, colour) -> bool:
     """The left edge of the rejection square around centre, every pixel in the colour."""
     x, y, r = centre[0], centre[1], REJECTED_HALF_SIDE_PX
@@ -125,6 +130,7 @@ def test_a_busy_frame_frames_every_rejected_blob_and_counts_them_by_reason_on_th
     canvas = debug_image(image, result, tracker)
     for u, v in elongated:
         assert square_drawn(canvas, (int(round(u)), int(round(v))), REJECTION_COLOURS['elongated'])
-    legend = canvas[-14:]
-    assert is_colour(legend, REJECTION_COLOURS['elongated']).sum() > 20
-    assert is_colour(legend, REJECTION_COLOURS['extra']).sum() > 5
+    legend, plain = canvas[-14:], image[-14:]
+    assert near_colour(legend, REJECTION_COLOURS['elongated']).sum() > 20
+    assert near_colour(legend, REJECTION_COLOURS['extra']).sum() > 5
+    assert not near_colour(cv2.cvtColor(plain, cv2.COLOR_GRAY2BGR), REJECTION_COLOURS['extra']).any()

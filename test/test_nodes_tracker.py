@@ -240,7 +240,7 @@ def test_the_opt_in_debug_image_shows_the_found_dots(tracker):
     h = tracker(extra=[Parameter('debug_image', value=True), Parameter('debug_image_rate', value=0.1)])
     images = []
     h.probe.create_subscription(Image, 'feature_tracker/debug_image', images.append, qos_profile_sensor_data)
-    assert spin_until(h, lambda: h.node.debug_pub.get_subscription_count() > 0)
+    assert spin_until(h, lambda: h.node.debug_pubs[0].get_subscription_count() > 0)
     header = h.send(T_target_camera=SCENARIO.initial_pose)
     assert spin_until(h, lambda: images)
     debug = images[-1]
@@ -266,7 +266,7 @@ def test_the_debug_image_shows_a_rejected_distractor_the_desired_features_and_th
                        Parameter('debug_desired_features', value=desired)])
     images = []
     h.probe.create_subscription(Image, 'feature_tracker/debug_image', images.append, qos_profile_sensor_data)
-    assert spin_until(h, lambda: h.node.debug_pub.get_subscription_count() > 0)
+    assert spin_until(h, lambda: h.node.debug_pubs[0].get_subscription_count() > 0)
     frame = render_target(SCENARIO.camera, TARGET, invert_transform(SCENARIO.initial_pose)).image.copy()
     cv2.circle(frame, (440, 440), 15, 40, -1, cv2.LINE_AA)      # a fifth dot: not one of the target's
     h.send(image_msg=c.image_to_msg(frame, h.header()))

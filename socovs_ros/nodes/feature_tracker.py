@@ -40,12 +40,13 @@ import math
 import sys
 from dataclasses import asdict
 
+import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from socovs_ros.core.pose import invert_transform
 from socovs_ros.core.schema import TRACKER
@@ -65,6 +66,7 @@ from socovs_ros.vision.tracker_parameters import tracker_options
 
 OUTPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_PERIOD_S = 1.0
+DEBUG_JPEG_QUALITY = 90
 
 
 class FeatureTrackerNode(Node):
@@ -84,8 +86,9 @@ class FeatureTrackerNode(Node):
         self.counts = {'images': 0, 'ok': 0}
         self.last_status = None
         self.hardware_id = ''              # the camera's frame_id, from its CameraInfo
-        self.debug_pub = self.create_publisher(Image, '~/debug_image', qos_profile_sensor_data) \
-            if fixed['debug_image'] else None
+        self.debug_pubs = (self.create_publisher(Image, '~/debug_image', qos_profile_sensor_data),
+                           self.create_publisher(CompressedImage, '~/debug_image/compressed',
+                                                 qos_profile_sensor_data)) if fixed['debug_image'] else ()
         self.last_debug = -math.inf
         self.features_pub = self.create_publisher(PolygonStamped, '~/features', OUTPUT_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, '~/target_pose', OUTPUT_QOS)
@@ -174,15 +177,18 @@ class FeatureTrackerNode(Node):
         self._publish_debug(image, result, msg.header, now)
 
     def _publish_debug(self, image: np.ndarray, result, header, now: float) -> None:
-        """~/debug_image, when enabled, subscribed and not drawn within 1 / debug_image_rate."""
+        """~/debug_image (bgr8) and ~/debug_image/compressed (JPEG), each when enabled and subscribed, at
+        most debug_image_rate per second."""
         values = self.params.values
-        if self.debug_pub is None or now - self.last_debug < 1.0 / values['debug_image_rate'] or \
-                self.debug_pub.get_subscription_count() == 0:
+        wanted = [p for p in self.debug_pubs if p.get_subscription_count() > 0]
+        if not wanted or now - self.last_debug < 1.0 / values['debug_image_rate']:
             return
         self.last_debug = now
         drawn = debug_image(image, result, self.tracker, values['debug_desired_features'] or None,
                             values['debug_image_bounds'] or None)
-        self.debug_pub.publish(image_to_msg(drawn, header, 'bgr8'))
+        for publisher in wanted:
+            publisher.publish(image_to_msg(drawn, header, 'bgr8') if publisher is self.debug_pubs[0]
+                              else _jpeg_msg(drawn, header))
 
     def _publish_status(self, ok: bool, reason: str, stamp: float, now: float, values: dict) -> None:
         values = {'stamp': f'{stamp:.9f}', 'received': f'{now:.9f}', 'reason': reason,
@@ -207,6 +213,13 @@ class FeatureTrackerNode(Node):
             status = diagnostic(last.name, last.level, last.message, {**diagnostic_values(last), **counters},
                                 last.hardware_id)
         self.diagnostics_pub.publish(diagnostic_array(status, self.get_clock().now().to_msg()))
+
+
+def _jpeg_msg(image: np.ndarray, header) -> CompressedImage:
+    """A bgr8 image as image_transport's compressed transport sends it (what rqt_image_view's compressed
+    plugin and Foxglove decode): about 20 times smaller than raw, so recording it does not flood DDS."""
+    _, data = cv2.imencode('.jpg', image, [cv2.IMWRITE_JPEG_QUALITY, DEBUG_JPEG_QUALITY])
+    return CompressedImage(header=header, format='bgr8; jpeg compressed bgr8', data=data.tobytes())
 
 
 def main(args=None):

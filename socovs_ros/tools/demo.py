@@ -104,6 +104,7 @@ def main(argv=None) -> int:
         signal.signal(sig, _interrupt)
     out_dir, stem = Path(args.out), f'{scenario.name}_{args.method}_ros'
     parameters = loop_parameters(path, scenario, args.method, extra)
+    args.debug_image = _debug_image(args, parameters)
     processes = NodeProcesses(params_file, parameters, log_dir=out_dir / f'{stem}_logs',
                               keystore=args.keystore)
     problem = _security_problem(args.keystore, args.enclave, processes)
@@ -129,7 +130,8 @@ def _run(args, scenario, processes: NodeProcesses, out_dir: Path, stem: str, ext
     wall_start, recorder = time.monotonic(), None
     bag = None if args.no_bag else out_dir / f'{stem}_bag'
     try:
-        recorder = LoopRecorder(processes.domain_id, bag=bag, enclave=args.enclave if args.keystore else None)
+        recorder = LoopRecorder(processes.domain_id, bag=bag, enclave=args.enclave if args.keystore else None,
+                                debug_image=args.debug_image)
         processes.start()
         status, reason, servo_s = run_loop(recorder, processes, args.timeout, _progress)
         recorder.spin(0.2)
@@ -160,6 +162,19 @@ def _run(args, scenario, processes: NodeProcesses, out_dir: Path, stem: str, ext
         if recorder is not None:
             recorder.close()
     return status, reason, servo_s, summary, written + ([bag] if bag is not None else [])
+
+
+def _debug_image(args, parameters: dict) -> bool:
+    """With a bag, the tracker draws its debug image with the taught s* and the image bounds, and the bag
+    records it (JPEG, at debug_image_rate); not under security: the policy grants no ~/debug_image."""
+    if args.no_bag or args.keystore:
+        return False
+    controller = parameters[CONTROLLER]
+    overlays = {key: controller[source] for key, source in (('debug_desired_features', 'desired_features'),
+                                                            ('debug_image_bounds', 'image_bounds'))
+                if controller.get(source)}
+    parameters['feature_tracker'].update({'debug_image': True, **overlays})
+    return True
 
 
 def _plots(recorder, scenario, arm, trajectory, out_dir: Path, method: str) -> list:

@@ -23,21 +23,24 @@ FAILURE_PERSISTENCE_S = 3.0
 PROGRESS_PERIOD_S = 3.0
 
 
-def bag_topics() -> dict:
+def bag_topics(debug_image: bool = False) -> dict:
     """What the bag records besides the topics the recorder analyses: topic -> (type, QoS).
 
-    Images and CameraInfo with the camera's sensor-data QoS.
+    Images and CameraInfo with the camera's sensor-data QoS; with `debug_image` the tracker's JPEG debug
+    image too (~/debug_image/compressed: the raw bgr8 one, 0.9 MB a frame, stalled the loop's reliable
+    topics by up to 2.9 s when recorded, see docs/demo.md).
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-    from sensor_msgs.msg import CameraInfo, Image
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    debug = {'feature_tracker/debug_image/compressed': (CompressedImage, qos_profile_sensor_data)}
     return {'camera/image_raw': (Image, qos_profile_sensor_data),
             'camera/camera_info': (CameraInfo, qos_profile_sensor_data),
             'feature_tracker/target_pose': (PoseStamped, reliable),
             'feature_tracker/status': (DiagnosticStatus, reliable),
-            '/diagnostics': (DiagnosticArray, reliable)}
+            '/diagnostics': (DiagnosticArray, reliable), **(debug if debug_image else {})}
 
 
 class LoopRecorder:
@@ -45,14 +48,14 @@ class LoopRecorder:
 
     `joint_states` (best effort: it accepts a reliable joint_state_broadcaster too) and
     `<joint_controller>/commands` appear only when an arm publishes them. With `bag`, every topic of the
-    run (bag_topics() and the ones it analyses) is also written, as received, to a rosbag2 in MCAP at
-    that directory (run_bag.RunBag), closed by `close`. With `enclave` (the operator's, under the
+    run (bag_topics(debug_image) and the ones it analyses) is also written, as received, to a rosbag2 in
+    MCAP at that directory (run_bag.RunBag), closed by `close`. With `enclave` (the operator's, under the
     ROS_SECURITY_* environment), it joins a loop that runs with security enforced.
     """
 
     def __init__(self, domain_id: int, twist_topic: str = 'servo_node/delta_twist_cmds',
                  bag: Optional[Path] = None, joint_controller: str = 'forward_velocity_controller',
-                 watchdog: bool = True, enclave: Optional[str] = None):
+                 watchdog: bool = True, enclave: Optional[str] = None, debug_image: bool = False):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticStatus
         from geometry_msgs.msg import PolygonStamped, PoseStamped, TwistStamped
@@ -106,7 +109,7 @@ class LoopRecorder:
         self._subscribe(Float64MultiArray, f'{joint_controller}/commands', reliable,
                         lambda m: self.joint_commands.append((time.time(), np.array(m.data))))
         if self.bag is not None:
-            for topic, (msg_type, qos) in bag_topics().items():
+            for topic, (msg_type, qos) in bag_topics(debug_image).items():
                 self._subscribe(msg_type, topic, qos, None)
         self.enable_client = self.node.create_client(SetBool, f'{CONTROLLER}/enable')
         self.enabled_at = -np.inf          # wall-clock time of the last successful ~/enable call

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
@@ -23,6 +24,7 @@ DEMO = str(Path(sys.executable).parent / 'socovs-demo')
 CASES = Path(__file__).resolve().parents[1] / 'config' / 'cases'
 #: What the demo's bag must hold: topic -> ROS 2 type (the free-flying mock of Case 1 publishes no joint
 #: states)
+DEBUG_IMAGE = '/feature_tracker/debug_image/compressed'
 BAG_TYPES = {'/camera/image_raw': 'sensor_msgs/msg/Image',
              '/camera/camera_info': 'sensor_msgs/msg/CameraInfo',
              '/feature_tracker/features': 'geometry_msgs/msg/PolygonStamped',
@@ -32,7 +34,8 @@ BAG_TYPES = {'/camera/image_raw': 'sensor_msgs/msg/Image',
              '/servo_node/delta_twist_cmds': 'geometry_msgs/msg/TwistStamped',
              '/visual_servo_controller/status': 'diagnostic_msgs/msg/DiagnosticStatus',
              '/command_watchdog/status': 'diagnostic_msgs/msg/DiagnosticStatus',
-             '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
+             '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+             DEBUG_IMAGE: 'sensor_msgs/msg/CompressedImage'}
 
 
 def node_processes_using(marker: str):
@@ -102,6 +105,8 @@ def check_bag(path: Path, summary: dict):
         assert counts == {c.topic: c.msgcount for c in reader.connections}   # file and metadata agree
         image = next(typestore.deserialize_cdr(data, 'sensor_msgs/msg/Image') for connection, _, data
                      in reader.messages([c for c in reader.connections if c.topic == '/camera/image_raw']))
+        debug = [typestore.deserialize_cdr(data, 'sensor_msgs/msg/CompressedImage') for connection, _, data
+                 in reader.messages([c for c in reader.connections if c.topic == DEBUG_IMAGE])]
     features = counts['/feature_tracker/features']
     assert features == summary['features_received']          # the messages the summary was computed on
     # each topic is recorded from the moment discovery matched its publisher: compare rates, not counts
@@ -119,6 +124,7 @@ def check_bag(path: Path, summary: dict):
         # while servoing, no longer hole than the loop itself had (a loaded machine stalls the features too)
         assert servo_gap(times[topic]) < servo_gap(times['/feature_tracker/features']) + 0.1, topic
     assert counts['/servo_node/delta_twist_cmds'] > 100
+    check_debug_image(debug, rate[DEBUG_IMAGE], (image.width, image.height))
     assert (image.width, image.height, image.encoding) == (512, 512, 'mono8')
     assert len(image.data) == image.step * image.height
     velocity = twist_values(typestore.deserialize_cdr(last['/servo_node/delta_twist_cmds'],
@@ -128,6 +134,17 @@ def check_bag(path: Path, summary: dict):
     goal = load_scenario(CASES / 'case1_general.yaml').desired_pose[:3, 3]
     position = np.array([pose.pose.position.x, pose.pose.position.y, pose.pose.position.z])
     assert np.linalg.norm(position - goal) < 0.002               # 2x the convergence threshold of Case 1
+
+
+def check_debug_image(debug: list, rate: float, size: tuple):
+    """The tracker's JPEG debug image, at most debug_image_rate (5 Hz): the last frame shows the found
+    dots (green) and the taught desired features (magenta diamonds)."""
+    assert len(debug) > 10 and rate < 5.5 and debug[-1].format == 'bgr8; jpeg compressed bgr8'
+    last = cv2.imdecode(np.frombuffer(bytes(debug[-1].data), np.uint8), cv2.IMREAD_COLOR).astype(int)
+    assert (last.shape[1], last.shape[0]) == size
+    blue, green, red = last[..., 0], last[..., 1], last[..., 2]
+    assert np.count_nonzero((green > 150) & (blue < 90) & (red < 90)) > 40
+    assert np.count_nonzero((red > 170) & (blue > 170) & (green < 110)) > 20
 
 
 #: and with an arm, besides those (joint space: no twist)

@@ -16,7 +16,9 @@ the counters of images, ok frames and rejections. Each kind of rejection is logg
 Both statuses are named `feature_tracker: tracking` (the `node: task` convention of
 diagnostic_aggregator) with hardware_id the camera's frame_id (from its CameraInfo).
 
-`~/debug_image` (sensor_msgs/Image bgr8, sensor-data QoS, the image's header), opt-in with
+`~/debug_image` (sensor_msgs/Image bgr8, sensor-data QoS, the image's header) and
+`~/debug_image/compressed` (sensor_msgs/CompressedImage, JPEG, as image_transport's compressed
+transport: what to record, docs/demo.md), opt-in with
 `debug_image: true`, drawn only while something subscribes and at most `debug_image_rate` per
 second: the frame with each found dot circled and numbered, the model reprojected from the pose, the
 blobs the frame did not use as dots with why (colour-coded), the status with its reason, and, when the

@@ -1,4 +1,5 @@
 """feature_tracker built in-process: features in target order with the image header, lost, bad input."""
+import math
 import re
 import time
 from pathlib import Path
@@ -328,3 +329,24 @@ def test_an_out_of_range_or_misspelt_option_at_start_up_is_one_line(ros_contexts
         with pytest.raises(ConfigError, match=message):
             FeatureTrackerNode(context=context, parameter_overrides=[
                 Parameter('scenario', value='case1_general'), override])
+
+
+def test_the_compressed_debug_image_is_the_same_drawing_as_jpeg(tracker):
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import CompressedImage
+    h = tracker(extra=[Parameter('debug_image', value=True)])
+    raw, jpeg = [], []
+    h.probe.create_subscription(CompressedImage, 'feature_tracker/debug_image/compressed', jpeg.append,
+                                qos_profile_sensor_data)
+    assert spin_until(h, lambda: h.node.debug_pubs[1].get_subscription_count() > 0)
+    h.send(T_target_camera=SCENARIO.initial_pose)
+    assert spin_until(h, lambda: jpeg) and jpeg[-1].format == 'bgr8; jpeg compressed bgr8'
+    assert h.node.debug_pubs[0].get_subscription_count() == 0     # the raw one is not drawn for nobody
+    h.probe.create_subscription(Image, 'feature_tracker/debug_image', raw.append, qos_profile_sensor_data)
+    assert spin_until(h, lambda: h.node.debug_pubs[0].get_subscription_count() > 0)
+    h.node.last_debug = -math.inf
+    h.send(T_target_camera=SCENARIO.initial_pose)
+    assert spin_until(h, lambda: raw and len(jpeg) > 1)
+    decoded = cv2.imdecode(np.frombuffer(bytes(jpeg[-1].data), np.uint8), cv2.IMREAD_COLOR).astype(int)
+    assert raw[-1].header.stamp == jpeg[-1].header.stamp
+    assert np.abs(decoded - c.image_from_msg(raw[-1]).astype(int)).mean() < 2.0

@@ -100,6 +100,9 @@ def test_a_tracker_option_flag_changes_what_is_found(image_file, tmp_path):
     done = run(path, '--camera-info', CAMERA_INFO, '--target', TARGET, '--json', out, '--min-area-px', 1000,
                '--debug-image', debug)
     assert done.returncode == 1 and 'found 2 dot-like blobs' in done.stdout, done.stdout + done.stderr
+    rejected = json.loads(out.read_text())['rejected']
+    for u, v in rendered.centres_px[:2]:
+        assert any(r['reason'] == 'small' and np.hypot(r['u'] - u, r['v'] - v) < 1.5 for r in rejected)
     drawn = cv2.imread(str(debug))
     small = np.all(drawn == np.array(REJECTION_COLOURS['small'], np.uint8), axis=2)
     for u, v in np.round(rendered.centres_px[:2]).astype(int):

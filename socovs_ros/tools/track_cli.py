@@ -18,6 +18,12 @@ image, `image_points_px`; pose, reprojection error) and contact_sheet.png (every
 at most CONTACT_SHEET_FRAMES evenly spaced), and prints how many frames were not ok for each reason.
 A bag's CameraInfo (the image topic's sibling camera_info first) is used unless --camera-info is given.
 
+Every tracker option is a flag named like the feature_tracker parameter (core.schema.TRACKER,
+docs/parameters.md): `--min-area-px 30`, `--max-axis-ratio 5`, `--correct-perspective-bias false`;
+a value outside its range, or a misspelt flag, exits 2 with one line (naming the nearest flag). Each
+record lists the blobs the frame did not use as dots, `rejected` ({u, v, reason}: distorted px and
+vision.dot_measurement.REJECTIONS), which the debug image draws.
+
 Exit status: 0 when the target was found in every frame (status ok), 1 when the tracker reports
 another status for some frame (lost, ambiguous, bad_image: the reason is printed and written), 2 for
 a bad file or argument (one line on stderr).
@@ -60,6 +66,7 @@ def result_record(result: TrackResult) -> dict:
         'reprojection_error_px': None,
         'depths_m': None,
         'time_ms': result.time_ms,
+        'rejected': [{'u': float(u), 'v': float(v), 'reason': tag} for u, v, tag in result.rejected],
     }
     if result.pose is not None:
         xyz, rpy_deg = xyz_rpy_deg_from_transform(invert_transform(result.pose.T_camera_target))

@@ -16,10 +16,21 @@ the counters of images, ok frames and rejections. Each kind of rejection is logg
 Both statuses are named `feature_tracker: tracking` (the `node: task` convention of
 diagnostic_aggregator) with hardware_id the camera's frame_id (from its CameraInfo).
 
-`~/debug_image` (sensor_msgs/Image bgr8, sensor-data QoS, the image's header), opt-in with
+`~/debug_image` (sensor_msgs/Image bgr8, sensor-data QoS, the image's header) and
+`~/debug_image/compressed` (sensor_msgs/CompressedImage, JPEG, as image_transport's compressed
+transport: what to record, docs/demo.md), opt-in with
 `debug_image: true`, drawn only while something subscribes and at most `debug_image_rate` per
-second: the frame with each found dot circled and numbered, the model reprojected from the pose and
-the status with its reason (vision.debug_view); view it in rqt_image_view or Foxglove.
+second: the frame with each found dot circled and numbered, the model reprojected from the pose, the
+blobs the frame did not use as dots with why (colour-coded), the status with its reason, and, when the
+`debug_desired_features` (s*) and `debug_image_bounds` ((3.22)) parameters are given (the tracker does
+not know the goal: give it the controller's), those too (vision.debug_view); view it in rqt_image_view
+or Foxglove.
+
+The tracker's options (vision.tracker.TrackerOptions: detection thresholds, dot size and shape limits,
+measurement, occlusion tolerance, pose) are parameters of the same names (core.schema.TRACKER,
+vision.tracker_parameters), all live: a change is validated (its range, the options together, the
+target) and takes effect at the next image (the track restarts from the last good pose, so the
+detection options apply at once); a refused one leaves the old value, and the node runs on.
 
 Reacquisition (`vision.session.TrackingSession`): the dots are ordered by a prior only while it is
 recent (`prior_timeout`): the `initial_pose_hint` for that long after the first CameraInfo, the last
@@ -29,13 +40,15 @@ than guessed).
 """
 import math
 import sys
+from dataclasses import asdict
 
+import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from socovs_ros.core.pose import invert_transform
 from socovs_ros.core.schema import TRACKER
@@ -47,13 +60,15 @@ from socovs_ros.nodes.conversions import (RECORD_QOS, CameraInfoReader, InputGua
 from socovs_ros.nodes.parameters import LiveParameters, declare
 from socovs_ros.nodes.runtime import run
 from socovs_ros.nodes.targets import dot_target
-from socovs_ros.vision.debug_view import debug_image
+from socovs_ros.vision.debug_view import check_overlays, debug_image
 from socovs_ros.vision.encodings import ENCODINGS, ImageFormatError, image_from_buffer
 from socovs_ros.vision.session import TrackingSession
-from socovs_ros.vision.tracker import DotTracker
+from socovs_ros.vision.tracker import DotTracker, TrackerOptions
+from socovs_ros.vision.tracker_parameters import tracker_options
 
 OUTPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_PERIOD_S = 1.0
+DEBUG_JPEG_QUALITY = 90
 
 
 class FeatureTrackerNode(Node):
@@ -66,14 +81,16 @@ class FeatureTrackerNode(Node):
         self.target, _ = dot_target(fixed['scenario'], fixed['target_file'])
         hint = pose_parameter(fixed['initial_pose_hint'], 'initial_pose_hint')
         self.hint = None if hint is None else invert_transform(hint)      # T_camera_target
-        self.params = LiveParameters(self, [s for s in TRACKER if not s.read_only], dict, lambda values: None)
+        self.params = LiveParameters(self, [s for s in TRACKER if not s.read_only], self._options,
+                                     self._apply_options)
         self.camera_info = CameraInfoReader()
         self.tracker, self.session = None, None
         self.counts = {'images': 0, 'ok': 0}
         self.last_status = None
         self.hardware_id = ''              # the camera's frame_id, from its CameraInfo
-        self.debug_pub = self.create_publisher(Image, '~/debug_image', qos_profile_sensor_data) \
-            if fixed['debug_image'] else None
+        self.debug_pubs = (self.create_publisher(Image, '~/debug_image', qos_profile_sensor_data),
+                           self.create_publisher(CompressedImage, '~/debug_image/compressed',
+                                                 qos_profile_sensor_data)) if fixed['debug_image'] else ()
         self.last_debug = -math.inf
         self.features_pub = self.create_publisher(PolygonStamped, '~/features', OUTPUT_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, '~/target_pose', OUTPUT_QOS)
@@ -83,6 +100,20 @@ class FeatureTrackerNode(Node):
                                  qos_profile_sensor_data)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, qos_profile_sensor_data)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    def _options(self, values: dict) -> TrackerOptions:
+        """The tracker's options from the parameters (ConfigError: the set is refused); the debug
+        overlays checked."""
+        check_overlays(values['debug_desired_features'], values['debug_image_bounds'],
+                       len(self.target.points))
+        return tracker_options(values, self.target)
+
+    def _apply_options(self, options: TrackerOptions) -> None:
+        """New options take effect at the next image: the track restarts (from the last good pose, within
+        prior_timeout), so that the detection options apply at once."""
+        if self.tracker is not None and options != self.tracker.options:
+            self.tracker.set_options(options)
+            self.tracker.reset()
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -96,7 +127,7 @@ class FeatureTrackerNode(Node):
             self.guard.reject('camera_info', str(error))
             return
         if self.tracker is None:
-            self.tracker = DotTracker(self.target, self.camera_info.camera)
+            self.tracker = DotTracker(self.target, self.camera_info.camera, **asdict(self.params.settings))
             # the hint is valid for prior_timeout from the first calibration, not from the node's start:
             # a camera driver (or the mock) that comes up seconds later must not find it expired
             self.session = TrackingSession(self.tracker, self.hint, self._now())
@@ -145,11 +176,21 @@ class FeatureTrackerNode(Node):
                   'prior': prior}
         self._publish_status(ok, result.reason if ok else f'{result.status}: {result.reason}', stamp, now,
                              values)
-        period = 1.0 / self.params.values['debug_image_rate']
-        if self.debug_pub is not None and now - self.last_debug >= period and \
-                self.debug_pub.get_subscription_count() > 0:
-            self.last_debug = now
-            self.debug_pub.publish(image_to_msg(debug_image(image, result, self.tracker), msg.header, 'bgr8'))
+        self._publish_debug(image, result, msg.header, now)
+
+    def _publish_debug(self, image: np.ndarray, result, header, now: float) -> None:
+        """~/debug_image (bgr8) and ~/debug_image/compressed (JPEG), each when enabled and subscribed, at
+        most debug_image_rate per second."""
+        values = self.params.values
+        wanted = [p for p in self.debug_pubs if p.get_subscription_count() > 0]
+        if not wanted or now - self.last_debug < 1.0 / values['debug_image_rate']:
+            return
+        self.last_debug = now
+        drawn = debug_image(image, result, self.tracker, values['debug_desired_features'] or None,
+                            values['debug_image_bounds'] or None)
+        for publisher in wanted:
+            publisher.publish(image_to_msg(drawn, header, 'bgr8') if publisher is self.debug_pubs[0]
+                              else _jpeg_msg(drawn, header))
 
     def _publish_status(self, ok: bool, reason: str, stamp: float, now: float, values: dict) -> None:
         values = {'stamp': f'{stamp:.9f}', 'received': f'{now:.9f}', 'reason': reason,
@@ -174,6 +215,13 @@ class FeatureTrackerNode(Node):
             status = diagnostic(last.name, last.level, last.message, {**diagnostic_values(last), **counters},
                                 last.hardware_id)
         self.diagnostics_pub.publish(diagnostic_array(status, self.get_clock().now().to_msg()))
+
+
+def _jpeg_msg(image: np.ndarray, header) -> CompressedImage:
+    """A bgr8 image as image_transport's compressed transport sends it (what rqt_image_view's compressed
+    plugin and Foxglove decode): about 20 times smaller than raw, so recording it does not flood DDS."""
+    _, data = cv2.imencode('.jpg', image, [cv2.IMWRITE_JPEG_QUALITY, DEBUG_JPEG_QUALITY])
+    return CompressedImage(header=header, format='bgr8; jpeg compressed bgr8', data=data.tobytes())
 
 
 def main(args=None):

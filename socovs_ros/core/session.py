@@ -22,7 +22,7 @@ feature_timeout + 2 ticks in one step, resets the loop to lost until data stampe
 """
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
@@ -65,7 +65,7 @@ class TickRecord:
     solve_time_us: float = math.nan
     achieved_rate: float = math.nan
     latency_s: float = math.nan
-    camera_twist: np.ndarray = None
+    camera_twist: np.ndarray = field(default_factory=lambda: np.zeros(6))
     count: int = 0
 
 
@@ -88,7 +88,7 @@ class ServoSession:
         self.clock, self.clock_jump = ClockWatch(), ''
         self.joint_gate: Optional[JointStateGate] = None
         self.commands = deque(maxlen=COMMAND_HISTORY)     # joint space: (time, q̇) of the commands sent
-        self.last = TickRecord(camera_twist=np.zeros(6))
+        self.last = TickRecord()
         self.changed = False                              # the last tick changed the state
         self._pending = {'features': None, 'pose': None}
         self.supervisor = ServoSupervisor(settings.thresholds, enabled=self.enabled)

@@ -13,7 +13,8 @@ from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.methods import make_controller
 from socovs_ros.core.pose import invert_transform, points_in_frame, transform_from_xyz_rpy_deg
-from socovs_ros.core.robot import Joint, RobotModel, joint_box, joint_margins
+from socovs_ros.core.joint_limits import joint_box
+from socovs_ros.core.robot import Joint, RobotModel, joint_margins
 from socovs_ros.core.servo import CONTROL_STATUSES, ControllerConfig, ServoGoal, ServoMeasurement
 from socovs_ros.core.soco import SocoController
 

@@ -7,7 +7,8 @@ import pytest
 
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform_from_xyz_rpy_deg
-from socovs_ros.core.robot import RobotModel, damped_least_squares, joint_box, joint_margins
+from socovs_ros.core.joint_limits import joint_box
+from socovs_ros.core.robot import RobotModel, damped_least_squares, joint_margins
 
 ROBOTS = Path(__file__).resolve().parents[1] / 'config' / 'robots'
 A255 = ROBOTS / 'crs_a255.urdf'

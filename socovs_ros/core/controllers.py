@@ -9,28 +9,42 @@ The reference frame of the poses is whatever frame the goal's and the measuremen
 expressed in (the simulator uses the target frame, the camera looking along its z axis).
 
 Joint space (config.space = 'joint', a RobotModel whose tool is the camera): the command is the joint
-velocity q̇ in the model's joint order, inside this tick's joint box (core.robot.joint_box: the speed
+velocity q̇ in the model's joint order, inside this tick's joint box (core.joint_limits.joint_box: the speed
 limits merged with the position limits less config.joint_limit_margin over Δt), and the output's twist
 is the camera twist J(q) q̇ it produces (inside the camera velocity box; the axis mask, an
 approximation of the arm's range in camera space, is not used). SOCO plans q̇ itself; IBVS and PBVS
 map their six-axis twist through damped least squares (core.robot.damped_least_squares), scaled
 uniformly into the speed box, and stop with 'joint_limit' before a joint would pass its range.
+
+Acceleration limits (config.joint_accelerations, ros2_control's joint_limits convention): the joint box
+also keeps |q̇ₖ - q̇ₖ₋₁| ≤ a_max Δt, q̇ₖ₋₁ the command the arm was sent last tick (`set_previous_command`,
+the session's; zero until set), and each joint able to brake at a_max before its range less the margin
+(core.joint_limits.joint_box, (J.1)-(J.2)). SOCO gets that box as its rows; IBVS and PBVS change their command
+from q̇ₖ₋₁ towards their own along a straight line, as far as the box allows (core.joint_limits.scale_change).
+A drive that lags its command (config.drive_lag_s = δ) still travels δ·v after the commands stop, v its
+executed velocity (core.drive: δ = τ for a first-order loop, + Δt/2 when it saturates at a_max, the
+staircase of braking commands against its ramp); v lies between the commands of the last LAG_TICKS ticks,
+so the position box counts δ times the largest of them towards each limit as motion already committed.
 """
 import math
 import time
+from collections import deque
 from typing import Optional
 
 import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError, SingularOrientationError
-from socovs_ros.core.robot import RobotModel, damped_least_squares, joint_box, scale_into_box, singular_values
+from socovs_ros.core.joint_limits import acceleration_box, acceleration_vector, joint_box, scale_change
+from socovs_ros.core.robot import RobotModel, damped_least_squares, scale_into_box, singular_values
 from socovs_ros.core.servo import ControllerConfig, ControlOutput, ControlStatus, ServoGoal, ServoMeasurement
 
 #: A pose whose rotation block is further than this from orthonormal (max |RᵀR - I|) is rejected.
 ROTATION_TOLERANCE = 1e-6
 #: Joint space: σ_min(J) below this times σ_max(J) is a singular camera Jacobian ('singular_jacobian').
 SINGULAR_JACOBIAN = 1e-6
+#: the executed velocity of a lagging drive is taken to lie between the commands of this many last ticks
+LAG_TICKS = 3
 
 
 class BadInput(ValueError):
@@ -59,6 +73,9 @@ class VisualServoController:
             raise ConfigError(f'robot: expected a RobotModel, got {type(robot).__name__}')
         self.camera, self.robot = camera, robot
         self.latency_s, self.joint_drift = 0.0, None
+        self.previous_command: Optional[np.ndarray] = None   # joint space: q̇ sent last tick (None: zero)
+        self._sent = deque(maxlen=LAG_TICKS)  # joint space: the last commands sent (the drive's lag)
+        self._change = None                   # joint space: this tick's acceleration box, if limited
         self.jacobian: Optional[np.ndarray] = None    # joint space: J(q) of the last tick
         self.config = self._check_space(config.validate())
         self._apply_config()
@@ -96,6 +113,12 @@ class VisualServoController:
                 not 0.0 <= latency_s < math.inf:
             raise ConfigError(f'latency_s: must be a finite number >= 0 (s), got {latency_s!r}')
         self.latency_s, self.joint_drift = float(latency_s), joint_drift
+
+    def set_previous_command(self, qdot) -> None:
+        """Joint space, once per tick: the q̇ the arm was sent last tick (None: none, the arm at rest), the
+        reference of the acceleration limits |q̇ₖ - q̇ₖ₋₁| ≤ a_max Δt and of a lagging drive's motion."""
+        self.previous_command = None if qdot is None else np.asarray(qdot, dtype=float).reshape(-1)
+        self._sent.append(self._previous())
 
     def record_stop(self) -> None:
         """This tick the arm was commanded zero (or the fallback's command) instead of this one's."""
@@ -153,6 +176,8 @@ class VisualServoController:
         """
         twist, iterations = self._twist(features, depths, pose)
         qdot = scale_into_box(damped_least_squares(J, twist), self.robot.velocity)
+        if self._change is not None:
+            qdot = scale_change(self._previous(), qdot, *self._change)
         outward = np.flatnonzero((qdot > np.add(upper, 1e-12)) | (qdot < np.subtract(lower, 1e-12)))
         if outward.size:
             j = int(outward[0])
@@ -171,8 +196,10 @@ class VisualServoController:
         if not sv[-1] > SINGULAR_JACOBIAN * sv[0]:
             raise ControlFailure(ControlStatus.SINGULAR_JACOBIAN, f'the camera Jacobian is singular at q = '
                                  f'{np.round(q, 4).tolist()} (σ_min/σ_max = {sv[-1] / sv[0]:.1e})')
+        accel = self._acceleration
+        self._change = None if accel is None else acceleration_box(self._previous(), accel, config.dt)
         lower, upper = joint_box(robot, q, config.dt + self.latency_s, config.joint_limit_margin,
-                                 self.joint_drift)
+                                 self._drift(), accel, self._change)
         qdot, iterations = self._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
         qdot = np.asarray(qdot, dtype=float).reshape(robot.n)
         if not _all_finite(qdot):
@@ -186,6 +213,21 @@ class VisualServoController:
             qdot = np.array([min(max(v * scale, lo), hi) + 0.0 for v, lo, hi in zip(values, lower, upper)])
             twist = J @ qdot
         return ControlOutput(twist, ControlStatus.OK, '', 0.0, int(iterations), qdot)
+
+    def _previous(self) -> np.ndarray:
+        """q̇ₖ₋₁ of the acceleration limits (zero until set_previous_command)."""
+        previous = self.previous_command
+        return np.zeros(self.robot.n) if previous is None or previous.shape != (self.robot.n,) else previous
+
+    def _drift(self):
+        """joint_drift plus a lagging drive's motion still to come: δ times the largest of the last
+        commands towards each limit (module docstring)."""
+        lag = self.config.drive_lag_s
+        if lag <= 0.0 or not self._sent:
+            return self.joint_drift
+        sent = np.array(self._sent)
+        low, high = (np.zeros(self.robot.n),) * 2 if self.joint_drift is None else self.joint_drift
+        return low + lag * np.minimum(sent.min(axis=0), 0.0), high + lag * np.maximum(sent.max(axis=0), 0.0)
 
     def _check_space(self, config: ControllerConfig) -> ControllerConfig:
         if config.space == 'joint' and self.robot is None:
@@ -202,6 +244,9 @@ class VisualServoController:
         self._v_lower, self._v_upper = config.velocity_box(masked=not self._joint_space)
         self._box = (self._v_lower.tolist(), self._v_upper.tolist())
         self._twist_limited = bool(np.isfinite(self._v_upper).any())
+        accel = acceleration_vector(config.joint_accelerations, self.robot.joint_names) \
+            if self._joint_space else []
+        self._acceleration = accel if any(map(math.isfinite, accel)) else None
 
     def _limit(self, twist: list) -> np.ndarray:
         """The twist (6 floats) inside the velocity box, masked axes exactly 0 (see `limit_twist`)."""

@@ -66,3 +66,12 @@ def trajectory_metrics(trajectory: Trajectory) -> dict:
         'max_linear_speed': float(np.linalg.norm(t.twists[:, :3], axis=1).max()),
         'max_angular_speed': float(np.linalg.norm(t.twists[:, 3:], axis=1).max()),
     }
+
+
+def acceleration_ratio(commands, dt: float, a_max) -> float:
+    """max over ticks and joints of |q̇ₖ - q̇ₖ₋₁| / (Δt a_max) of a command sequence from rest (q̇₋₁ = 0)."""
+    commands = np.array(commands, dtype=float).reshape(-1, np.size(a_max))
+    if not commands.size:
+        return 0.0
+    steps = np.abs(np.diff(commands, axis=0, prepend=np.zeros((1, commands.shape[1]))))
+    return float(np.max(steps / (dt * np.asarray(a_max, dtype=float))))

@@ -84,6 +84,11 @@ class RobotModel:
                             for f, joint in zip(reversed(fixed[:-1]), reversed(joints)))
 
     @property
+    def limits(self) -> tuple:
+        """(lower, upper, velocity) per joint as float lists (the per-tick form)."""
+        return self._limits
+
+    @property
     def n(self) -> int:
         """Number of moving joints."""
         return len(self.joints)
@@ -99,7 +104,7 @@ class RobotModel:
 
     def camera_jacobian(self, q, jacobian: bool = True, pose: bool = True):
         """(T_base_tool 4x4, J 6xn): [v; ω] of the tool in the tool frame = J q̇ (None where not asked)."""
-        values, columns = _kinematics(_joint_vector(q, self.n), self._tool, self._steps)
+        values, columns = _kinematics(joint_vector(q, self.n), self._tool, self._steps)
         T = np.array(values + (0.0, 0.0, 0.0, 1.0)).reshape(4, 4) if pose else None
         if not jacobian:
             return T, None
@@ -173,20 +178,6 @@ def scale_into_box(qdot: np.ndarray, limit: np.ndarray) -> np.ndarray:
     """q̇ scaled uniformly (direction kept) so that |q̇_i| ≤ limit_i."""
     ratio = float(np.max(np.abs(qdot) / limit))
     return qdot / ratio if ratio > 1.0 else qdot
-
-
-def joint_box(robot: RobotModel, q, dt: float, margin: float, drift=None):
-    """(lower, upper) of q̇ this tick as float lists: the speed box merged with q_lo + margin ≤ q + d + q̇Δt
-    ≤ q_hi - margin (Δt: how long the command acts: the tick, plus a delay when it is held longer; d:
-    the motion already committed since q was measured, anywhere in drift = (low, high) per joint, 0 when
-    None). A joint already beyond a margin may not move further out (that bound becomes 0) and may
-    move in."""
-    low, high = (np.zeros(robot.n), np.zeros(robot.n)) if drift is None else drift
-    lower, upper = [], []
-    for qi, lo, hi, speed, d_lo, d_hi in zip(_joint_vector(q, robot.n), *robot._limits, low, high):
-        upper.append(min(speed, max((hi - margin - qi - d_hi) / dt, 0.0)))
-        lower.append(max(-speed, min((lo + margin - qi - d_lo) / dt, 0.0)))
-    return lower, upper
 
 
 def joint_margins(robot: RobotModel, q) -> np.ndarray:
@@ -371,7 +362,7 @@ def _rotation_onto_z(axis: np.ndarray) -> np.ndarray:
 
 
 # -------------------------------------------------------------------------------------- helpers
-def _joint_vector(q, n: int) -> list:
+def joint_vector(q, n: int) -> list:
     if isinstance(q, np.ndarray) and q.ndim == 1:
         values = q.tolist()
     else:

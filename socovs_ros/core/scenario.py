@@ -21,7 +21,9 @@ import yaml
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.config_file import parse_yaml, read_yaml_mapping
+from socovs_ros.core.drive import Drive
 from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.joint_limits import acceleration_vector, load_joint_accelerations
 from socovs_ros.core.pose import invert_transform, points_in_frame, transform_from_xyz_rpy_deg
 from socovs_ros.core.robot import RobotModel, joint_margins
 from socovs_ros.core.servo import ControllerConfig
@@ -38,7 +40,7 @@ CONTROLLER_KEYS = {'method': 'method', 'lambda': 'error_reduction_rate', 'alpha'
                    'pbvs_rotation': 'pbvs_rotation', 'axis_mask': 'axis_mask', 'uncertainty': 'uncertainty',
                    'space': 'space'}
 ROBOT_KEYS = ('model', 'base_link', 'tip_link', 'hand_eye', 'target_in_base', 'initial_joints',
-              'joint_limit_margin')
+              'joint_limit_margin', 'joint_limits', 'time_constant_s', 'saturate_acceleration')
 POLARITIES = ('dark_on_light', 'light_on_dark')
 
 
@@ -62,6 +64,9 @@ class RobotSetup:
     base_link: str = 'base_link'
     tip_link: str = 'tool0'
     hand_eye: np.ndarray = None          # 4x4 T_tip_camera (folded into `model`)
+    #: joint_limits: the controller's acceleration limits ((joint, a_max), ...; core.joint_limits)
+    joint_accelerations: Tuple[Tuple[str, float], ...] = ()
+    drive: Drive = Drive()               # the true arm's velocity loop (core.drive); ideal by default
 
     def camera_pose(self, q) -> np.ndarray:
         """T_target_camera at joint positions q."""
@@ -319,6 +324,8 @@ def _controller(value, dt: float, image_bounds, linear_limit, angular_limit, rob
         fields.setdefault('space', 'joint')
         fields['joint_limit_margin'] = _number(robot_data.get('joint_limit_margin', 0.0),
                                                'robot.joint_limit_margin', minimum=0.0)
+        fields['joint_accelerations'] = robot.joint_accelerations
+        fields['drive_lag_s'] = robot.drive.lag(dt)     # the controller knows the arm's drives
     elif fields.get('space') == 'joint':
         raise ConfigError('controller.space: joint space needs a robot: section')
     config = ControllerConfig(dt=dt, image_bounds=image_bounds, linear_velocity_limit=linear_limit,
@@ -367,7 +374,31 @@ def _robot(value, base_dir) -> RobotSetup:
         joint = chain.joints[outside[0]]
         raise ConfigError(f'robot.initial_joints: {joint.name} = {q0[outside[0]]:g} is outside its range '
                           f'[{joint.lower:g}, {joint.upper:g}]')
-    return RobotSetup(chain.with_tool(hand_eye), str(path), T_base_target, q0, *links, hand_eye)
+    accelerations, drive = _drive(value, chain, base_dir)
+    return RobotSetup(chain.with_tool(hand_eye), str(path), T_base_target, q0, *links, hand_eye,
+                      accelerations, drive)
+
+
+def _drive(value: dict, chain: RobotModel, base_dir):
+    """robot.joint_limits (a ros2_control joint_limits file: the controller's acceleration limits),
+    robot.time_constant_s and robot.saturate_acceleration (the true arm's drives, core.drive)."""
+    accelerations = ()
+    if value.get('joint_limits') is not None:
+        path = Path(str(value['joint_limits']))
+        if not path.is_absolute() and base_dir is not None:
+            path = Path(base_dir) / path
+        try:
+            accelerations = load_joint_accelerations(path)
+        except ConfigError as exc:
+            raise ConfigError(f'robot.joint_limits: {exc}') from None
+    tau = _number(value.get('time_constant_s', 0.0), 'robot.time_constant_s', minimum=0.0)
+    saturate = value.get('saturate_acceleration', False)
+    if not isinstance(saturate, bool):
+        raise ConfigError(f'robot.saturate_acceleration: expected true or false, got {saturate!r}')
+    if saturate and not accelerations:
+        raise ConfigError('robot.saturate_acceleration: needs robot.joint_limits with acceleration limits')
+    saturation = tuple(acceleration_vector(accelerations, chain.joint_names)) if saturate else ()
+    return accelerations, Drive(tau, saturation)
 
 
 def _robot_start(data: dict, robot: RobotSetup) -> np.ndarray:

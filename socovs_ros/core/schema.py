@@ -54,6 +54,10 @@ CONTROLLER = (
     Spec('linear_velocity_limit', 0.05, 'per-axis |v| bound of (3.23), m/s; always finite (no unbounded '
          'servoing on a robot)', (1e-4, 5.0)),
     Spec('angular_velocity_limit', 0.5, 'per-axis |ω| bound of (3.23), rad/s; always finite', (1e-4, 10.0)),
+    Spec('linear_acceleration_limit', 0.0, 'camera space: per-axis |Δv|/Δt bound between ticks (m/s²), '
+         'intersected into the velocity box (3.23); 0: none', (0.0, 1e3)),
+    Spec('angular_acceleration_limit', 0.0, 'camera space: per-axis |Δω|/Δt bound between ticks (rad/s²); '
+         '0: none', (0.0, 1e3)),
     Spec('axis_mask', [True] * 6, '[vx, vy, vz, wx, wy, wz]: false holds that camera twist axis at '
          'exactly 0'),
     Spec('feature_timeout', 0.3, 'features older than this (s, by header stamp) stop the robot: lost. In '
@@ -112,6 +116,9 @@ CONTROLLER = (
          read_only=True),
     Spec('joint_limit_margin', 0.02, 'joint space: q_lo + margin <= q + q̇Δt <= q_hi - margin (rad, or m)',
          (0.0, 1.0)),
+    Spec('joint_limits_file', '', "joint space: ros2_control joint_limits YAML (has_acceleration_limits, "
+         'max_acceleration per joint): |q̇ₖ - q̇ₖ₋₁| <= a_max Δt and braking at a_max before the range less '
+         "the margin (core.joint_limits); '': no acceleration limits"),
     Spec('joint_state_timeout', 0.1, 'joint space: joint_states older (by header stamp) than this (s), or '
          'stamped in the future, stop the arm: lost', (0.001, 2.0)),
     Spec('joint_position_tolerance', 0.01, 'joint space: joint_states outside the URDF range by more than '
@@ -149,6 +156,10 @@ MOCK = (
     Spec('command_timeout', 0.1, 'the arm stops when the newest command is older than this (s)',
          (0.001, 10.0)),
     Spec('command_latency', 0.0, 'each command takes effect this long after it arrives (s)', (0.0, 5.0)),
+    Spec('time_constant_s', 0.0, 'arm: the joint velocity loop lags the command as dq̇/dt = (q̇_cmd - q̇)/τ '
+         '(core.drive, s); 0: executed at once', (0.0, 10.0)),
+    Spec('joint_limits_file', '', "arm: ros2_control joint_limits YAML whose max_acceleration saturates "
+         "|dq̇/dt| of the drives (core.drive); '': no saturation", read_only=True),
     Spec('ignored_axis', '', "a camera twist axis the arm cannot move (5-DOF); '': none",
          choices=('',) + AXIS_NAMES),
     Spec('noise_sigma', 0.0, 'Gaussian image noise (grey levels) of the rendered images', (0.0, 100.0)),

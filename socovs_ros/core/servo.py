@@ -57,6 +57,11 @@ class ControllerConfig:
     space: str = 'camera'                    # plan the camera twist, or the joint velocity (a robot model)
     joint_limit_margin: float = 0.0          # joint space: q_lo + margin ≤ q + q̇Δt ≤ q_hi - margin (rad, m)
     uncertainty: Optional[Uncertainty] = None   # robust SOCO's bounds (core.robust_soco); None: nominal
+    #: joint space: ((joint, a_max), ...) rad/s² (core.joint_limits); a joint not named has no limit
+    joint_accelerations: Tuple[Tuple[str, float], ...] = ()
+    drive_lag_s: float = 0.0                 # joint space: the arm's drives still travel this times q̇ (s)
+    linear_acceleration_limit: Optional[float] = None    # camera space: per axis |Δv|/Δt bound, m/s²
+    angular_acceleration_limit: Optional[float] = None   # camera space: per axis |Δω|/Δt bound, rad/s²
 
     def replace(self, **changes) -> 'ControllerConfig':
         """A validated copy with some fields changed."""
@@ -82,7 +87,8 @@ class ControllerConfig:
                 raise ConfigError('image_bounds: expected 4 numbers (u_min, v_min, u_max, v_max)')
             if not (b[0] < b[2] and b[1] < b[3]):
                 raise ConfigError(f'image_bounds: min must be below max, got {tuple(b)}')
-        for name in ('linear_velocity_limit', 'angular_velocity_limit'):
+        for name in ('linear_velocity_limit', 'angular_velocity_limit', 'linear_acceleration_limit',
+                     'angular_acceleration_limit'):
             value = getattr(self, name)
             if value is not None:
                 _positive(name, value)
@@ -92,6 +98,11 @@ class ControllerConfig:
             raise ConfigError(f'space: expected one of {", ".join(SPACES)}, got {self.space!r}')
         if not (_is_number(self.joint_limit_margin) and self.joint_limit_margin >= 0.0):
             raise ConfigError(f'joint_limit_margin: must be >= 0, got {self.joint_limit_margin!r}')
+        if not (_is_number(self.drive_lag_s) and 0.0 <= self.drive_lag_s < np.inf):
+            raise ConfigError(f'drive_lag_s: must be a finite number >= 0, got {self.drive_lag_s!r}')
+        for joint, value in self.joint_accelerations:
+            if not (_is_number(value) and 0.0 < value < np.inf):
+                raise ConfigError(f'joint_accelerations: {joint}: must be a finite number > 0, got {value!r}')
         if self.pbvs_rotation not in PBVS_ROTATIONS:
             raise ConfigError(f'pbvs_rotation: expected one of {", ".join(PBVS_ROTATIONS)}, '
                               f'got {self.pbvs_rotation!r}')
@@ -117,6 +128,15 @@ class ControllerConfig:
         if masked:
             upper[~np.asarray(self.axis_mask, dtype=bool)] = 0.0
         return -upper, upper
+
+    def acceleration_step(self) -> Optional[np.ndarray]:
+        """Camera space: the largest per-axis twist change in one tick, [a_lin]*3 + [a_ang]*3 times Δt (inf
+        where unlimited); None without acceleration limits."""
+        if self.linear_acceleration_limit is None and self.angular_acceleration_limit is None:
+            return None
+        lin, ang = (np.inf if a is None else a
+                    for a in (self.linear_acceleration_limit, self.angular_acceleration_limit))
+        return np.array([lin] * 3 + [ang] * 3) * self.dt
 
 
 @dataclass

@@ -320,6 +320,13 @@ class ServoSession:
                 break
         return low, high
 
+    def _previous_command(self, now: float) -> Optional[np.ndarray]:
+        """The q̇ sent last, while the arm still holds it (a command older than two ticks has been
+        replaced by zero, as command_watchdog's default timeout does); None: the arm is at rest."""
+        if not self.commands or now - self.commands[-1][0] > 2.0 * self.settings.dt + 1e-9:
+            return None
+        return self.commands[-1][1]
+
     def _watch_clock(self, now: float) -> None:
         jump = self.clock.step(now, self.settings.feature_timeout + 2.0 * self.settings.dt)
         if jump:
@@ -387,6 +394,8 @@ class ServoSession:
             m = self.measurement
             drift = self._joint_drift(now) if self.space == 'joint' else None
             controller.set_latency(self._latency(m, now), drift)
+            if self.space == 'joint':
+                controller.set_previous_command(self._previous_command(now))
             depths = transform_points(m.T_camera_target, self.target_points)[:, 2]
             q = None if self.joints is None else self.joints[1]
             out = controller.compute(ServoMeasurement(m.features_px, depths,

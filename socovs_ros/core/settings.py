@@ -12,6 +12,7 @@ from typing import Optional
 import numpy as np
 
 from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.joint_limits import load_joint_accelerations
 from socovs_ros.core.plausibility import JointStateLimits, PlausibilityLimits
 from socovs_ros.core.pose import transform_from_xyz_rpy_deg
 from socovs_ros.core.robust_soco import HISTORY as LATENCY_HISTORY
@@ -67,7 +68,11 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
         angular_velocity_limit=values['angular_velocity_limit'], axis_mask=tuple(values['axis_mask']),
         uncertainty=(Uncertainty(**{key: values[f'uncertainty_{key}'] for key in UNCERTAINTY_KEYS})
                      if space == 'camera' else None),   # robust SOCO plans the camera twist only
-        space=space, joint_limit_margin=values['joint_limit_margin'])
+        space=space, joint_limit_margin=values['joint_limit_margin'],
+        joint_accelerations=(load_joint_accelerations(values['joint_limits_file'])
+                             if values['joint_limits_file'] else ()),
+        linear_acceleration_limit=values['linear_acceleration_limit'] or None,
+        angular_acceleration_limit=values['angular_acceleration_limit'] or None)
     if values['max_latency_s'] >= LATENCY_HISTORY * dt:
         raise ConfigError(f'max_latency_s: must be below {LATENCY_HISTORY} ticks of 1/rate_hz '
                           f'({LATENCY_HISTORY * dt:g} s), got {values["max_latency_s"]}')

@@ -34,7 +34,9 @@ from typing import Callable, List, Optional
 import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
-from socovs_ros.core.metrics import image_margins_px, past_bounds_px, pose_errors, trajectory_metrics
+from socovs_ros.core.joint_limits import acceleration_vector
+from socovs_ros.core.metrics import (acceleration_ratio, image_margins_px, past_bounds_px, pose_errors,
+                                     trajectory_metrics)
 from socovs_ros.core.pose import integrate_twist, invert_transform, points_in_frame
 from socovs_ros.core.robot import damped_least_squares, joint_margins, scale_into_box
 from socovs_ros.core.scenario import Scenario
@@ -165,6 +167,9 @@ class _Run:
         self.stopped_in_a_row = self.held_in_a_row = 0
         self.min_margin = math.inf
         self._sample_margin(self.T)
+        n = 0 if robot is None else robot.model.n
+        self.v = np.zeros(n)                 # the executed joint velocity (core.drive's state)
+        self.commanded, self.sampled_joints, self.executed_changes = [], [], []
 
     def project(self, T_target_camera):
         """True pixels (with the true camera's distortion) and depths of the target points."""
@@ -259,15 +264,37 @@ class _Run:
         planned = self.session.last.camera_twist if servoing else np.zeros(6)
         qdot = command if self.config.space == 'joint' else None
         q = self.q
-        self.q, self.T = _move_arm(s.robot, self.q, planned, qdot, s.dt, self.joint_speeds, self.twists,
-                                   self.mismatches)
-        for k in range(1, MARGIN_SAMPLES + 1):   # q̇ is held over the tick: q(t) = q + q̇ t
-            self._sample_margin(s.robot.camera_pose(q + self.joint_speeds[-1] * (k * s.dt / MARGIN_SAMPLES)))
+        u = _arm_command(s.robot, q, planned, qdot, self.mismatches)
+        self.commanded.append(u)
+        self.q, self.T = self._drive_arm(q, u)
         controller = self.session.controller
         if servoing and self.decision.control_status == ControlStatus.OK:
             ratio = controller.error_cone_ratio(self.measurement, self.twists[-1])
             if ratio is not None:
                 self.cone_ratios.append(ratio - self.config.error_reduction_rate)
+
+    def _drive_arm(self, q: np.ndarray, u: np.ndarray):
+        """Execute the held command u for one tick on the true arm's drives (core.drive; exactly q + u t
+        for the ideal drive), sampling the image margin, the joint margins and the executed acceleration
+        MARGIN_SAMPLES times; records the tick's mean executed q̇ and camera twist. (q after Δt, pose)."""
+        robot, dt, drive = self.scenario.robot, self.scenario.dt, self.scenario.robot.drive
+        h = dt / MARGIN_SAMPLES
+        position, velocity = q, self.v
+        for k in range(1, MARGIN_SAMPLES + 1):
+            if drive.ideal:
+                position, moved = q + u * (k * dt / MARGIN_SAMPLES), u
+            else:
+                moved, step = drive.step(velocity.tolist(), u.tolist(), h)
+                moved, position = np.array(moved), position + np.array(step)
+            self.executed_changes.append(np.abs(moved - velocity) / h)
+            velocity = moved
+            self.sampled_joints.append(position)
+            self._sample_margin(robot.camera_pose(position))
+        final = q + u * dt if drive.ideal else position
+        self.v = velocity
+        mean = u if drive.ideal else (final - q) / dt
+        self.joint_speeds[-1], self.twists[-1] = mean, robot.model.camera_jacobian(q, pose=False)[1] @ mean
+        return final, robot.camera_pose(final)
 
     def _sample_margin(self, T_target_camera) -> None:
         """The smallest signed distance of the true image points to the bounds (3.22), or the image
@@ -302,14 +329,18 @@ class _Run:
         if s.robot is not None:
             result.joint_positions = np.array(self.joints)
             result.joint_velocities = np.array(self.joint_speeds)
+            motion = {'sampled': self.sampled_joints, 'commands': self.commanded, 'dt': s.dt,
+                      'acceleration': acceleration_vector(s.robot.joint_accelerations,
+                                                          s.robot.model.joint_names),
+                      'changes': self.executed_changes}
             result.metrics.update(space=self.config.space, **joint_metrics(
                 s.robot.model, result.joint_positions, result.joint_velocities, self.mismatches,
-                self.cone_ratios))
+                self.cone_ratios, motion))
         return result
 
 
-def _move_arm(robot, q, planned, qdot, dt, joint_speeds, twists, mismatches):
-    """Execute one tick on the arm: (q after Δt, its camera pose); records q̇, the executed twist, mismatch.
+def _arm_command(robot, q, planned, qdot, mismatches) -> np.ndarray:
+    """The joint velocity commanded this tick; records the mismatch of its camera twist to the planned.
 
     Joint space: the session's q̇. Camera space: its twist through damped least squares, scaled into
     the speed box. A tick that is not servoing holds the arm (zero command).
@@ -322,25 +353,37 @@ def _move_arm(robot, q, planned, qdot, dt, joint_speeds, twists, mismatches):
         qdot = scale_into_box(damped_least_squares(J, planned), robot.model.velocity)
     else:
         qdot = np.zeros(robot.model.n)
-    executed = J @ qdot
-    joint_speeds[-1], twists[-1] = qdot, executed
     norm = float(np.linalg.norm(planned))
     if norm > 0.0:
-        mismatches.append(float(np.linalg.norm(planned - executed)) / norm)
-    q = q + qdot * dt
-    return q, robot.camera_pose(q)
+        mismatches.append(float(np.linalg.norm(planned - J @ qdot)) / norm)
+    return qdot
 
 
-def joint_metrics(robot, positions: np.ndarray, velocities: np.ndarray, mismatches, cone_excess) -> dict:
-    """The joint and executed-motion metrics of a run with a robot (see the module docstring)."""
+def joint_metrics(robot, positions: np.ndarray, velocities: np.ndarray, mismatches, cone_excess,
+                  motion: Optional[dict] = None) -> dict:
+    """The joint and executed-motion metrics of a run with a robot (see the module docstring); `motion`
+    (the simulator's): the sampled executed joints, the commands, their Δt, the acceleration limits and the
+    executed |Δq̇|/h of every sample."""
     margins = joint_margins(robot, positions)
     cone = np.array(cone_excess)
-    return {'min_joint_margin': float(margins.min()),
-            'joint_limits_violated': bool(margins.min() < 0.0),
-            'max_joint_speed_ratio': float(np.max(np.abs(velocities) / robot.velocity)),
-            'max_twist_mismatch': float(max(mismatches, default=0.0)),
-            'error_cone_violations': int(np.sum(cone > CONE_SLACK)) if cone.size else None,
-            'max_error_cone_excess': float(cone.max()) if cone.size else None}
+    metrics = {'min_joint_margin': float(margins.min()),
+               'joint_limits_violated': bool(margins.min() < 0.0),
+               'max_joint_speed_ratio': float(np.max(np.abs(velocities) / robot.velocity)),
+               'max_twist_mismatch': float(max(mismatches, default=0.0)),
+               'error_cone_violations': int(np.sum(cone > CONE_SLACK)) if cone.size else None,
+               'max_error_cone_excess': float(cone.max()) if cone.size else None}
+    if motion is not None:
+        sampled = float(joint_margins(robot, np.array(motion['sampled'] or positions)).min())
+        metrics.update(min_joint_margin=min(metrics['min_joint_margin'], sampled), joint_limits_violated=bool(
+            min(metrics['min_joint_margin'], sampled) < 0.0))
+        a_max = np.array(motion['acceleration'])
+        limited = bool(np.isfinite(a_max).any())
+        metrics['max_joint_acceleration_ratio'] = acceleration_ratio(
+            motion['commands'], motion['dt'], a_max) if limited else None
+        changes = np.array(motion['changes']).reshape(-1, a_max.size)
+        metrics['max_executed_acceleration_ratio'] = float(np.max(changes / a_max, initial=0.0)) \
+            if limited else None
+    return metrics
 
 
 def _pose_failure(estimate) -> str:

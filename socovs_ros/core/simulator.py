@@ -97,6 +97,7 @@ class SimulationResult:
     metrics: dict = field(default_factory=dict)
     joint_positions: Optional[np.ndarray] = None    # (N, n) with a robot, samples as the trajectory's
     joint_velocities: Optional[np.ndarray] = None   # (N, n) executed after each sample (last: 0)
+    joint_commands: Optional[np.ndarray] = None     # (N - 1, n) the q̇ commanded at each tick
 
 
 def undistort_pixels(camera: PinholeCamera, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
@@ -128,9 +129,7 @@ def run_scenario(scenario: Scenario, method: Optional[str] = None, *, pose_estim
     for step in range(scenario.max_steps + 1):
         if run.stopped(step):
             break
-        if step == scenario.max_steps:
-            break
-        if run.control(step):
+        if step == scenario.max_steps or run.control(step):
             break
         run.execute(step)
         if progress is not None:
@@ -328,7 +327,7 @@ class _Run:
                           'solve_time_us_p99': _percentile(solve_times, 99)}
         if s.robot is not None:
             result.joint_positions = np.array(self.joints)
-            result.joint_velocities = np.array(self.joint_speeds)
+            result.joint_velocities, result.joint_commands = np.array(self.joint_speeds), np.array(self.commanded)
             motion = {'sampled': self.sampled_joints, 'commands': self.commanded, 'dt': s.dt,
                       'acceleration': acceleration_vector(s.robot.joint_accelerations,
                                                           s.robot.model.joint_names),

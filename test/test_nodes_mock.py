@@ -15,6 +15,7 @@ from std_msgs.msg import Float64MultiArray, String
 from socovs_ros.core.pose import integrate_twist, se3_exp
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.nodes import conversions as c
+from socovs_ros.core.drive import Drive
 from socovs_ros.nodes.mock_camera_robot import (DESCRIPTION_QOS, ArmIntegrator, MockCameraRobotNode,
                                                 TwistIntegrator)
 from socovs_ros.nodes.runtime import config_dir, resolve_case
@@ -146,6 +147,27 @@ def test_arm_integrates_joint_velocities_exactly_and_stops_after_the_timeout():
     np.testing.assert_allclose(robot.q, arm.initial_joints + first * 0.3 + second * 0.5, atol=1e-12)
     np.testing.assert_allclose(robot.pose, arm.camera_pose(robot.q), atol=1e-12)
     assert not np.any(robot.qdot)
+
+
+def test_arm_drives_lag_and_saturate_as_integrated_numerically_and_brake_after_the_timeout():
+    """With a 50 ms velocity loop saturating at 2 rad/s² the executed motion of a held command (and of the
+    zero after the timeout) is the ODE dv/dt = clip((u - v)/τ, ±2) integrated by scipy."""
+    from scipy.integrate import solve_ivp
+    arm = a255_arm()
+    robot = ArmIntegrator(arm.model, np.linalg.inv(arm.T_base_target), arm.initial_joints, 0.0)
+    robot.timeout, robot.drive = 0.4, Drive(0.05, (2.0,) * 5)
+    command = np.array([0.3, -0.2, 0.1, 0.0, 0.5])
+    robot.command_joints(command, 0.0)
+    robot.advance(0.25)
+    robot.advance(1.0)
+
+    def rate(t, y):
+        u = command if t < 0.4 else np.zeros(5)
+        return np.concatenate((np.clip((u - y[:5]) / 0.05, -2.0, 2.0), y[:5]))
+    reference = solve_ivp(rate, (0.0, 1.0), np.zeros(10), rtol=1e-10, atol=1e-12, max_step=1e-3).y[:, -1]
+    np.testing.assert_allclose(robot.q - arm.initial_joints, reference[5:], atol=1e-6)
+    np.testing.assert_allclose(robot.qdot, reference[:5], atol=1e-6)
+    assert np.abs(robot.qdot).max() < 1e-4          # braked (almost) to rest 0.6 s after the timeout
 
 
 def test_arm_stops_a_joint_at_its_limit_and_moves_the_others():

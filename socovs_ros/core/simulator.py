@@ -327,7 +327,8 @@ class _Run:
                           'solve_time_us_p99': _percentile(solve_times, 99)}
         if s.robot is not None:
             result.joint_positions = np.array(self.joints)
-            result.joint_velocities, result.joint_commands = np.array(self.joint_speeds), np.array(self.commanded)
+            result.joint_velocities = np.array(self.joint_speeds)
+            result.joint_commands = np.array(self.commanded)
             motion = {'sampled': self.sampled_joints, 'commands': self.commanded, 'dt': s.dt,
                       'acceleration': acceleration_vector(s.robot.joint_accelerations,
                                                           s.robot.model.joint_names),

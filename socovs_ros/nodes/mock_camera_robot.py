@@ -18,6 +18,9 @@ until the next, zero after `command_timeout`; a message of the wrong length or w
 and counted). A joint that reaches its position limit stops there (a controller's soft limit). The
 TwistStamped is still accepted: executed by damped least squares (core.robot), scaled into the joint
 speed box, re-evaluated every ARM_STEP seconds as the arm moves (as MoveIt Servo would).
+The joints' drives lag and saturate as core.drive models them (`time_constant_s`; the max_acceleration
+of `joint_limits_file`, a ros2_control joint_limits YAML): the executed velocity follows the held command,
+and keeps decaying after a timeout; joint_states carries it. 0 and '': executed at once.
 """
 import sys
 from collections import deque
@@ -29,7 +32,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray, Header, String
 
+from socovs_ros.core.drive import Drive
 from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.joint_limits import acceleration_vector, load_joint_accelerations
 from socovs_ros.core.pose import integrate_twist, invert_transform
 from socovs_ros.core.robot import RobotModel, damped_least_squares, scale_into_box
 from socovs_ros.core.servo import AXIS_NAMES
@@ -88,15 +93,16 @@ class ArmIntegrator:
     """A kinematic arm under piecewise-constant joint velocities or camera twists, each held until the
     next command or the timeout; joints stop at their position limits.
 
-    `robot`'s tool is the camera, T_target_base places the arm. Joint velocities are integrated exactly;
-    a twist goes through damped least squares at the current joints every ARM_STEP (scaled into the
-    speed box).
+    `robot`'s tool is the camera, T_target_base places the arm. Joint velocities are integrated exactly
+    through the drives (`drive`, core.drive: the command is the velocity loop's input); a twist goes
+    through damped least squares at the current joints every ARM_STEP (scaled into the speed box).
     """
 
     def __init__(self, robot: RobotModel, T_target_base: np.ndarray, q0, start_time: float):
         self.robot, self.T_target_base = robot, np.array(T_target_base, dtype=float)
         self.q = np.array(q0, dtype=float)
-        self.qdot = np.zeros(robot.n)          # the joint velocity of the last step
+        self.qdot = np.zeros(robot.n)          # the executed joint velocity (the drives' state)
+        self.drive = Drive()
         self.time = start_time
         self.command_value, self.is_twist, self.since = np.zeros(robot.n), False, -np.inf
         self.pending = deque()                 # (time it takes effect, value, is_twist)
@@ -134,13 +140,20 @@ class ArmIntegrator:
             else:
                 qdot = self.command_value
             self._move(qdot, step)
+        if t > self.time and not self.drive.ideal:     # after the timeout: the drives brake to zero
+            self._move(np.zeros(self.robot.n), t - self.time)
         self.time = max(self.time, t)
-        if t > moving_until:
+        if t > moving_until and self.drive.ideal:
             self.qdot = np.zeros(self.robot.n)
 
-    def _move(self, qdot: np.ndarray, step: float) -> None:
-        """q + q̇ step, each joint stopped at its limit (and held there while commanded outwards)."""
-        target = self.q + qdot * step
+    def _move(self, command: np.ndarray, step: float) -> None:
+        """The drives under the held command for `step` s, each joint stopped at its limit (and held
+        there while commanded outwards)."""
+        if self.drive.ideal:
+            qdot, target = command, self.q + command * step
+        else:
+            qdot, moved = self.drive.step(self.qdot.tolist(), command.tolist(), step)
+            qdot, target = np.array(qdot), self.q + np.array(moved)
         self.q = np.clip(target, self.robot.lower, self.robot.upper)
         self.qdot = np.where(target == self.q, qdot, 0.0)
         self.time += step
@@ -178,6 +191,8 @@ class MockCameraRobotNode(Node):
             model = self._model_from(fixed['robot_description_file'])
         self.robot = ArmIntegrator(model, invert_transform(self.arm.T_base_target), self.arm.initial_joints,
                                    self._now())
+        limits = load_joint_accelerations(fixed['joint_limits_file']) if fixed['joint_limits_file'] else ()
+        self.saturation = tuple(acceleration_vector(limits, model.joint_names)) if limits else ()
         self.joint_pub = self.create_publisher(JointState, 'joint_states', RECORD_QOS)
         self.create_subscription(Float64MultiArray, f'{fixed["joint_controller"]}/commands',
                                  self._on_joint_command, COMMAND_QOS)
@@ -217,6 +232,9 @@ class MockCameraRobotNode(Node):
 
     def _apply(self, values: dict) -> None:
         self.robot.timeout, self.robot.latency = values['command_timeout'], values['command_latency']
+        if self.arm is not None:
+            self.robot.advance(self._now())
+            self.robot.drive = Drive(values['time_constant_s'], self.saturation)
         self.robot.ignored = AXIS_NAMES.index(values['ignored_axis']) if values['ignored_axis'] else None
         self.render_options = RenderOptions(noise_sigma=values['noise_sigma'])
         if self.timer is not None:

@@ -1,6 +1,7 @@
 """Acceleration limits and a lagging velocity loop (issue #15 part 4): the ros2_control joint_limits
 reader, the drive's closed-form step against numerical integration, the joint box (J.1)-(J.2), and the
 A255 cases in the simulator judged on the EXECUTED motion (lagged and saturated)."""
+import dataclasses
 import math
 from pathlib import Path
 
@@ -198,3 +199,33 @@ def test_ibvs_and_pbvs_are_limited_the_same_way(method, tmp_path):
 
 def test_the_a255_file_parses_as_plain_yaml_too():
     assert yaml.safe_load(LIMITS_FILE.read_text())['joint_limits']['waist']['max_acceleration'] == 2.0
+
+
+# ------------------------------------------------------------------------------------ camera space
+def camera_run(case, method, lin=0.02, ang=0.2):
+    """A camera-space case with a twist-acceleration box; (result, per-tick |Δv|/(a Δt) per axis)."""
+    scenario = load_scenario(CASES / f'{case}.yaml')
+    config = scenario.controller.replace(linear_acceleration_limit=lin, angular_acceleration_limit=ang)
+    result = simulate(dataclasses.replace(scenario, controller=config), method)
+    twists = result.trajectory.twists
+    steps = np.abs(np.diff(twists, axis=0, prepend=np.zeros((1, 6)))) / scenario.dt
+    return result, steps / np.array([lin or math.inf] * 3 + [ang or math.inf] * 3)
+
+
+@pytest.mark.parametrize('method', ('soco', 'ibvs'))
+def test_camera_space_twists_change_by_at_most_the_acceleration_box(method):
+    result, ratios = camera_run('exp3_rot60', method)
+    assert result.status == 'converged' and result.metrics['min_bounds_margin_px'] >= -0.01
+    assert ratios.max() <= 1.0 + 1e-9
+    twists = simulate(load_scenario(CASES / 'exp3_rot60.yaml'), method).trajectory.twists
+    assert np.abs(np.diff(twists[:, 3:], axis=0, prepend=np.zeros((1, 3)))).max() / 0.2 > 0.2
+
+
+def test_camera_space_soco_keeps_the_bounds_and_only_a_stop_changes_faster():
+    """Case 2 at the border: SOCO plans inside the acceleration box and keeps the bounds of (3.22); the
+    one tick it finds no motion inside both (infeasible) it stops, the position-safe side (the drive
+    brakes)."""
+    result, ratios = camera_run('case2_rot90_border', 'soco')
+    assert result.status == 'converged' and result.metrics['min_bounds_margin_px'] >= -0.01
+    faster = np.flatnonzero(ratios.max(axis=1) > 1.0 + 1e-9)
+    assert all(result.control_statuses[k] != 'ok' and not np.any(result.trajectory.twists[k]) for k in faster)

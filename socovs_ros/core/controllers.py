@@ -16,15 +16,11 @@ approximation of the arm's range in camera space, is not used). SOCO plans q̇ i
 map their six-axis twist through damped least squares (core.robot.damped_least_squares), scaled
 uniformly into the speed box, and stop with 'joint_limit' before a joint would pass its range.
 
-Acceleration limits (config.joint_accelerations, ros2_control's joint_limits convention): the joint box
-also keeps |q̇ₖ - q̇ₖ₋₁| ≤ a_max Δt, q̇ₖ₋₁ the command the arm was sent last tick (`set_previous_command`,
-the session's; zero until set), and each joint able to brake at a_max before its range less the margin
-(core.joint_limits.joint_box, (J.1)-(J.2)). SOCO gets that box as its rows; IBVS and PBVS change their command
-from q̇ₖ₋₁ towards their own along a straight line, as far as the box allows (core.joint_limits.scale_change).
-A drive that lags its command (config.drive_lag_s = δ) still travels δ·v after the commands stop, v its
-executed velocity (core.drive: δ = τ for a first-order loop, + Δt/2 when it saturates at a_max, the
-staircase of braking commands against its ramp); v lies between the commands of the last LAG_TICKS ticks,
-so the position box counts δ times the largest of them towards each limit as motion already committed.
+Acceleration limits (core.joint_limits has the rules): in joint space |q̇ₖ - q̇ₖ₋₁| ≤ a_max Δt, q̇ₖ₋₁ the
+command sent last tick (`set_previous_command`), braking at a_max before the range, and a lagging drive's
+motion to come (config.drive_lag_s) counted as committed; in camera space (3.23) ∩ |v - v_prev| ≤ a Δt,
+v_prev the twist returned last tick (zero after a stop). SOCO plans inside these boxes; IBVS and PBVS
+change their command from the previous one along a straight line as far as they allow.
 """
 import math
 import time
@@ -35,7 +31,8 @@ import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError, SingularOrientationError
-from socovs_ros.core.joint_limits import acceleration_box, acceleration_vector, joint_box, scale_change
+from socovs_ros.core.joint_limits import (acceleration_box, acceleration_vector, joint_box, merge_change,
+                                          scale_change)
 from socovs_ros.core.robot import RobotModel, damped_least_squares, scale_into_box, singular_values
 from socovs_ros.core.servo import ControllerConfig, ControlOutput, ControlStatus, ServoGoal, ServoMeasurement
 
@@ -76,6 +73,7 @@ class VisualServoController:
         self.previous_command: Optional[np.ndarray] = None   # joint space: q̇ sent last tick (None: zero)
         self._sent = deque(maxlen=LAG_TICKS)  # joint space: the last commands sent (the drive's lag)
         self._change = None                   # joint space: this tick's acceleration box, if limited
+        self._previous_twist: Optional[list] = None   # camera space: the twist returned last tick
         self.jacobian: Optional[np.ndarray] = None    # joint space: J(q) of the last tick
         self.config = self._check_space(config.validate())
         self._apply_config()
@@ -122,6 +120,7 @@ class VisualServoController:
 
     def record_stop(self) -> None:
         """This tick the arm was commanded zero (or the fallback's command) instead of this one's."""
+        self._previous_twist = None
 
     def error_cone_ratio(self, m: ServoMeasurement, twist) -> Optional[float]:
         """‖e + L v Δt‖ / ‖e‖ of a twist, for a controller that bounds it (3.17); None otherwise."""
@@ -145,11 +144,14 @@ class VisualServoController:
             if self._joint_space:
                 out = self._joint_command(m, *self._check_measurement(m))
             else:
+                self._tick_box = self._twist_box()
                 twist, iterations = self._twist(*self._check_measurement(m))
                 twist = np.asarray(twist, dtype=float).reshape(6).tolist()
                 if not all(map(math.isfinite, twist)):
                     raise ControlFailure(ControlStatus.SOLVER_FAILED,
                                          'the controller produced a non-finite twist')
+                if self._acceleration_step is not None:   # a driver's limit: the change's direction kept
+                    twist = scale_change(self._previous_twist or [0.0] * 6, twist, *self._tick_box).tolist()
                 out = ControlOutput(self._limit(twist), ControlStatus.OK, '', 0.0, int(iterations))
         except BadInput as exc:
             out = ControlOutput.stop(ControlStatus.BAD_INPUT, str(exc))
@@ -162,6 +164,7 @@ class VisualServoController:
                                      f'internal error: {type(exc).__name__}: {exc}')
         if self._joint_space and out.joint_velocities is None:
             out.joint_velocities = np.zeros(self.robot.n)
+        self._previous_twist = out.twist.tolist() if out.status == ControlStatus.OK else None
         out.solve_time_us = (time.perf_counter() - start) * 1e6
         return out
 
@@ -244,13 +247,24 @@ class VisualServoController:
         self._v_lower, self._v_upper = config.velocity_box(masked=not self._joint_space)
         self._box = (self._v_lower.tolist(), self._v_upper.tolist())
         self._twist_limited = bool(np.isfinite(self._v_upper).any())
+        self._acceleration_step = None if self._joint_space else config.acceleration_step()
+        self._tick_box = self._box
         accel = acceleration_vector(config.joint_accelerations, self.robot.joint_names) \
             if self._joint_space else []
         self._acceleration = accel if any(map(math.isfinite, accel)) else None
 
     def _limit(self, twist: list) -> np.ndarray:
-        """The twist (6 floats) inside the velocity box, masked axes exactly 0 (see `limit_twist`)."""
-        return np.array(_limited(twist, *self._box))
+        """The twist (6 floats) inside this tick's velocity box, masked axes exactly 0 (`limit_twist`)."""
+        return np.array(_limited(twist, *self._tick_box))
+
+    def _twist_box(self):
+        """Camera space: this tick's (lower, upper) twist box, (3.23) ∩ the acceleration box (module
+        docstring)."""
+        step = self._acceleration_step
+        if step is None:
+            return self._box
+        previous = np.zeros(6) if self._previous_twist is None else np.array(self._previous_twist)
+        return merge_change(*self._box, (previous - step).tolist(), (previous + step).tolist())
 
     def _check_goal(self, goal):
         """(features, depths, pose) of a goal as float arrays, None where not read."""

@@ -6,6 +6,18 @@ same keys MoveIt reads under robot_description_planning; the top-level mapping m
 parameters (`<node>: {ros__parameters: {joint_limits: ...}}`), as ros2_control loads it. Only the
 acceleration keys are read here: positions and speeds come from the URDF (core.robot). A joint whose
 `has_acceleration_limits` is false or absent has no acceleration limit, as in ros2_control.
+
+The box (core.controllers): |q̇ₖ - q̇ₖ₋₁| ≤ a_max Δt (J.2), q̇ₖ₋₁ the command the arm was sent last tick
+(the session's), intersected with the speed and position box, where each joint must be able to brake at
+a_max before its range less the margin (J.1). A drive that lags its command (ControllerConfig.drive_lag_s
+= δ) still travels δ·v once the commands stop, v its executed velocity (core.drive: δ = τ for a first-order
+loop, + Δt/2 when it saturates at a_max: the staircase of braking commands against its ramp); v lies
+between the commands of the last LAG_TICKS ticks, so the controller counts δ times the largest of them
+towards each limit as motion already committed. Where (J.2) and the position box are disjoint the
+position-safe bound is kept (`merge_change`): the command then brakes harder than a_max, the drive
+saturates at a_max. Camera space takes the same rule per twist axis (ControllerConfig.acceleration_step).
+A supervisor stop (zero command) or a failed tick is not acceleration-limited either: zero is the safe
+side, the drive brakes.
 """
 import math
 from typing import Tuple

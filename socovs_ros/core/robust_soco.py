@@ -156,6 +156,7 @@ class RobustSocoController(SocoController):
     def record_stop(self) -> None:
         """This tick the robot was commanded zero instead (a supervisor stopped it): the prediction of
         the pending motion counts a zero command, not the last twist this controller returned."""
+        super().record_stop()
         self._history.append(np.zeros(6))
         del self._history[:-HISTORY]
 

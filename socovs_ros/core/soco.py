@@ -131,7 +131,9 @@ class SocoController(VisualServoController):
             structure = ('joint', self.robot.n, tuple(self._twist_rows), config.image_bounds)
         else:
             free = self._free
-            rows = [int(k) for k in free if np.isfinite(self._v_upper[k])]
+            step = self._acceleration_step                # rows for a velocity or an acceleration bound
+            rows = [int(k) for k in free if np.isfinite(self._v_upper[k]) or
+                    (step is not None and np.isfinite(step[k]))]
             self._camera_rows = tuple(rows)
             self._camera_bounds = np.concatenate((self._v_upper[rows], -self._v_lower[rows]))
             structure = ('camera', tuple(free), tuple(self._v_lower), tuple(self._v_upper),
@@ -175,6 +177,10 @@ class SocoController(VisualServoController):
         return float(np.linalg.norm(ahead)) / now
 
     def _twist(self, features, depths, pose):
+        if self._acceleration_step is not None:     # this tick's velocity box (core.controllers)
+            lower, upper = (np.array(bound) for bound in self._tick_box)
+            rows = list(self._camera_rows)
+            self._camera_bounds = np.concatenate((upper[rows], -lower[rows]))
         data = self._tick_data(features, depths, pose)
         if data is None:
             return [0.0] * 6, 0

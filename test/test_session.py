@@ -269,3 +269,32 @@ def test_a_model_faster_than_max_joint_speed_or_with_other_joints_is_refused(arm
     names = ('joint_1', 'joint_2', 'joint_3', 'joint_4', 'joint_5', 'joint_6')
     assert 'are not those of joint_states' in session.set_robot(_urdf_model(arm, fast), names)
     assert math.isfinite(session.robot.velocity[0]) and session.robot.velocity[0] == pytest.approx(3.67)
+
+
+def test_with_acceleration_limits_each_command_changes_by_at_most_a_max_dt_from_the_one_sent(arm, tmp_path):
+    """The controller's q̇ₖ₋₁ is the command the session sent last tick (zero before the first and
+    after a gap of more than two ticks): at 0.05 rad/s² the tool roll ramps up by a_max Δt per tick,
+    beyond a_max Δt from zero (so a zero q̇ₖ₋₁ would fail)."""
+    limits = tmp_path / 'limits.yaml'
+    limits.write_text('joint_limits:\n' + ''.join(
+        f'  {name}: {{has_acceleration_limits: true, max_acceleration: 0.05}}\n'
+        for name in arm.robot.model.joint_names))
+    session = joint_session(arm, joint_limits_file=str(limits))
+    q, t, previous = arm.robot.initial_joints.copy(), 1.0, np.zeros(5)
+    for _ in range(4):
+        arm_measure(session, arm, q, t)
+        assert session.joint_positions(t, q, t) == ''
+        d = session.tick(t)
+        assert d.state == ServoState.SERVOING, d.reason
+        sent = session.commands[-1][1]
+        assert np.array_equal(sent, d.command.values)
+        assert np.all(np.abs(sent - previous) <= 0.05 * arm.dt + 1e-12)
+        q, t, previous = q + sent * arm.dt, t + arm.dt, sent
+    assert np.abs(previous).max() > 2.5 * 0.05 * arm.dt
+    assert np.array_equal(session.controller.previous_command, session.commands[-2][1])
+    assert session._previous_command(t + 3 * arm.dt) is None
+
+
+def test_a_bad_joint_limits_file_is_a_one_line_error_naming_the_parameter(arm, tmp_path):
+    with pytest.raises(ConfigError, match=r'^joint_limits_file: .*cannot read'):
+        _arm_settings(arm, joint_limits_file=str(tmp_path / 'missing.yaml'))

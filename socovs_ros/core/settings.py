@@ -69,8 +69,7 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
         uncertainty=(Uncertainty(**{key: values[f'uncertainty_{key}'] for key in UNCERTAINTY_KEYS})
                      if space == 'camera' else None),   # robust SOCO plans the camera twist only
         space=space, joint_limit_margin=values['joint_limit_margin'],
-        joint_accelerations=(load_joint_accelerations(values['joint_limits_file'])
-                             if values['joint_limits_file'] else ()),
+        joint_accelerations=_joint_accelerations(values['joint_limits_file']),
         linear_acceleration_limit=values['linear_acceleration_limit'] or None,
         angular_acceleration_limit=values['angular_acceleration_limit'] or None)
     if values['max_latency_s'] >= LATENCY_HISTORY * dt:
@@ -88,6 +87,16 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
                     values['fallback_to_ibvs'],
                     pose_parameter(values['desired_pose'], 'desired_pose'),
                     features_parameter(values['desired_features'], n_points), joints.validate())
+
+
+def _joint_accelerations(path: str):
+    """joint_limits_file's acceleration limits (core.joint_limits); () for ''."""
+    if not path:
+        return ()
+    try:
+        return load_joint_accelerations(path)
+    except ConfigError as exc:
+        raise ConfigError(f'joint_limits_file: {exc}') from None
 
 
 def live_change_problem(values: dict, changes: dict) -> str:

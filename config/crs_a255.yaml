@@ -71,6 +71,11 @@ visual_servo_controller:
     # Through the mock (a255_border_rot90, τ = 2 s, joints up to 0.8 rad/s) a joint came 0.008 rad
     # from its limit with a 0.02 rad margin. At this file's camera limits the joints move far slower.
     joint_limit_margin: 0.05       # rad (about 3 deg)
+    # NOMINAL acceleration limits (not from a datasheet; config/ros2_control/crs_a255_joint_limits.yaml):
+    # |q̇ₖ - q̇ₖ₋₁| <= max_acceleration Δt, braking at them before each range; and the drives' lag, NOMINAL
+    # too: a 50 ms velocity loop plus half a 1/30 s tick for its saturation; measure the real arm's.
+    joint_limits_file: crs_a255_joint_limits
+    drive_lag_s: 0.067
     # PLACEHOLDER: [x, y, z, roll, pitch, yaw_deg] of the camera optical frame in tip_link (T_tool_camera)
     # from YOUR hand-eye calibration. This is the nominal mount of the a255_* cases (50 mm along tool0's
     # z axis, the optical axis along it, image rows along the wrist-pitch axis), not a measurement. In

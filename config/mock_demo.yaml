@@ -31,6 +31,11 @@
 mock_camera_robot:
   ros__parameters:
     fps: 30.0
+    # The arm (the A255 cases) executes joint commands through NOMINAL drives (core.drive): a 50 ms
+    # first-order velocity loop saturating at the NOMINAL max_acceleration of the A255's joint_limits
+    # file (not from a datasheet). The camera-only cases ignore both.
+    time_constant_s: 0.05
+    joint_limits_file: crs_a255_joint_limits
     command_timeout: 0.1
     command_latency: 0.0
     ignored_axis: ''
@@ -72,3 +77,7 @@ visual_servo_controller:
     # 0 ms, 4.8 px and lost without latency compensation).
     latency_compensation: true
     uncertainty_latency_s: 0.02
+    # Joint space (the A255 cases): the same NOMINAL acceleration limits as the mock's drives, and their
+    # lag: τ = 0.05 s plus half a 1/30 s tick for the saturation = 0.067 s (core.joint_limits).
+    joint_limits_file: crs_a255_joint_limits
+    drive_lag_s: 0.067

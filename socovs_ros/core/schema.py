@@ -117,8 +117,13 @@ CONTROLLER = (
     Spec('joint_limit_margin', 0.02, 'joint space: q_lo + margin <= q + q̇Δt <= q_hi - margin (rad, or m)',
          (0.0, 1.0)),
     Spec('joint_limits_file', '', "joint space: ros2_control joint_limits YAML (has_acceleration_limits, "
-         'max_acceleration per joint): |q̇ₖ - q̇ₖ₋₁| <= a_max Δt and braking at a_max before the range less '
-         "the margin (core.joint_limits); '': no acceleration limits"),
+         'max_acceleration per joint; a path or a name in config/ros2_control): |q̇ₖ - q̇ₖ₋₁| <= a_max Δt '
+         "and braking at a_max before the range less the margin (core.joint_limits); '': no acceleration "
+         'limits'),
+    Spec('drive_lag_s', 0.0, 'joint space: the arm\'s drives travel this long (s) at their velocity beyond '
+         'their commands once these stop (a first-order velocity loop: its time constant, plus half a tick '
+         'when it saturates at max_acceleration); counted in the position limits; 0: an ideal drive',
+         (0.0, 1.0)),
     Spec('joint_state_timeout', 0.1, 'joint space: joint_states older (by header stamp) than this (s), or '
          'stamped in the future, stop the arm: lost', (0.001, 2.0)),
     Spec('joint_position_tolerance', 0.01, 'joint space: joint_states outside the URDF range by more than '
@@ -158,8 +163,9 @@ MOCK = (
     Spec('command_latency', 0.0, 'each command takes effect this long after it arrives (s)', (0.0, 5.0)),
     Spec('time_constant_s', 0.0, 'arm: the joint velocity loop lags the command as dq̇/dt = (q̇_cmd - q̇)/τ '
          '(core.drive, s); 0: executed at once', (0.0, 10.0)),
-    Spec('joint_limits_file', '', "arm: ros2_control joint_limits YAML whose max_acceleration saturates "
-         "|dq̇/dt| of the drives (core.drive); '': no saturation", read_only=True),
+    Spec('joint_limits_file', '', "arm: ros2_control joint_limits YAML (a path or a name in "
+         "config/ros2_control) whose max_acceleration saturates |dq̇/dt| of the drives (core.drive); '': no "
+         'saturation', read_only=True),
     Spec('ignored_axis', '', "a camera twist axis the arm cannot move (5-DOF); '': none",
          choices=('',) + AXIS_NAMES),
     Spec('noise_sigma', 0.0, 'Gaussian image noise (grey levels) of the rendered images', (0.0, 100.0)),

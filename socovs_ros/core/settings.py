@@ -70,6 +70,7 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
                      if space == 'camera' else None),   # robust SOCO plans the camera twist only
         space=space, joint_limit_margin=values['joint_limit_margin'],
         joint_accelerations=_joint_accelerations(values['joint_limits_file']),
+        drive_lag_s=values['drive_lag_s'],
         linear_acceleration_limit=values['linear_acceleration_limit'] or None,
         angular_acceleration_limit=values['angular_acceleration_limit'] or None)
     if values['max_latency_s'] >= LATENCY_HISTORY * dt:

@@ -43,7 +43,7 @@ from socovs_ros.nodes.conversions import (DESCRIPTION_QOS, RECORD_QOS, InputGuar
                                           twist_from_msg)
 from socovs_ros.core.schema import MOCK
 from socovs_ros.nodes.parameters import LiveParameters, declare
-from socovs_ros.nodes.runtime import run
+from socovs_ros.nodes.runtime import resolve_config_file, run
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.vision.renderer import RenderOptions, render_target
 
@@ -191,7 +191,9 @@ class MockCameraRobotNode(Node):
             model = self._model_from(fixed['robot_description_file'])
         self.robot = ArmIntegrator(model, invert_transform(self.arm.T_base_target), self.arm.initial_joints,
                                    self._now())
-        limits = load_joint_accelerations(fixed['joint_limits_file']) if fixed['joint_limits_file'] else ()
+        name = fixed['joint_limits_file']
+        limits = load_joint_accelerations(resolve_config_file(name, 'ros2_control', 'joint_limits_file')) \
+            if name else ()
         self.saturation = tuple(acceleration_vector(limits, model.joint_names)) if limits else ()
         self.joint_pub = self.create_publisher(JointState, 'joint_states', RECORD_QOS)
         self.create_subscription(Float64MultiArray, f'{fixed["joint_controller"]}/commands',

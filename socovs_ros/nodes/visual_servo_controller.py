@@ -44,7 +44,7 @@ from socovs_ros.nodes.conversions import (DESCRIPTION_QOS, RECORD_QOS, CameraInf
                                           joint_positions_from_msg, points_from_polygon, seconds_to_stamp,
                                           transform_from_pose_msg, twist_msg)
 from socovs_ros.nodes.parameters import LiveParameters, declare
-from socovs_ros.nodes.runtime import run
+from socovs_ros.nodes.runtime import resolve_config_file, run
 from socovs_ros.nodes.targets import load_target_points
 
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -112,6 +112,9 @@ class VisualServoControllerNode(Node):
         return self.params.settings
 
     def _build_settings(self, values: dict) -> Settings:
+        if values['joint_limits_file']:     # a path, or a name in config/ros2_control
+            values = {**values, 'joint_limits_file': str(resolve_config_file(
+                values['joint_limits_file'], 'ros2_control', 'joint_limits_file'))}
         settings = build_settings(values, len(self.target_points), self.space)
         return settings if self.session is None else self.session.check(settings)
 

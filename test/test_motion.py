@@ -154,6 +154,19 @@ def test_with_lag_and_limits_the_a255_cases_converge_on_the_executed_motion(exec
     assert m['max_joint_speed_ratio'] <= 1.0
 
 
+@pytest.mark.parametrize('lam', (0.95, 0.9))
+def test_faster_the_border_case_still_keeps_its_bounds_on_the_executed_motion(lam):
+    """At λ 0.95 and 0.9 the arm cannot brake in one tick: the exact-motion check of (3.22) looks as far
+    ahead as the arm coasts (the lag, and half the braking time at a_max; SocoController._coasting).
+    Checked one tick ahead only, the true points went 1.4 and 5.5 px past the bounds."""
+    m = simulate(load_scenario(CASES / 'a255_border_rot90.yaml', DRIVE + (f'controller.lambda={lam}',)),
+                 None).metrics
+    assert m['status'] == 'converged' and m['min_bounds_margin_px'] >= -0.01
+    assert m['min_joint_margin'] >= MARGIN - 1e-5
+    assert m['max_joint_acceleration_ratio'] <= 1.0 + 1e-9
+    assert m['max_executed_acceleration_ratio'] <= 1.0 + 1e-9
+
+
 def test_the_simulator_executes_the_commands_through_the_drive_as_integrated_numerically(executed):
     """The executed joints at every tick of the border case equal the commands run through
     dv/dt = clip((u - v)/τ, ±a_max) by scipy (the first 40 ticks: the start and the shoulder's stop)."""

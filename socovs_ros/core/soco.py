@@ -229,7 +229,7 @@ class SocoController(VisualServoController):
             return outputs[-1].joint_velocities, outputs[-1].iterations
         first, tightened = self._first_solve(solve, len(features), self._nominal_model())
         q = np.asarray(m.joint_positions, dtype=float)
-        window = self._window(features, depths, self.config.dt + self.latency_s,
+        window = self._window(features, depths, self.config.dt + self.latency_s + self._coasting(),
                               joint_motions(self.robot, q))
         reach = joint_reach(self.robot)
         if reach is not None:
@@ -241,6 +241,16 @@ class SocoController(VisualServoController):
         self._remainder = window.remainder if self._kappa == 1.0 else None
         return ControlOutput(outputs[-1].twist * self._kappa, ControlStatus.OK, '', 0.0, int(iterations),
                              qdot)
+
+    def _coasting(self) -> float:
+        """Joint space: how much longer than the tick the arm may keep moving after this command (s): a
+        lagging drive's δ (config.drive_lag_s), plus, with acceleration limits, half the time to brake at
+        a_max from the fastest speed this tick allows (the braking ramp's distance, q̇²/(2 a_max))."""
+        coasting = self.config.drive_lag_s
+        if self._acceleration is not None:
+            speed = np.abs(self._previous()) + np.asarray(self._acceleration) * self.config.dt
+            coasting += 0.5 * float(np.max(np.minimum(speed, self.robot.velocity) / self._acceleration))
+        return coasting
 
     def _window(self, features, depths, horizon, motions, start=None) -> Window:
         """core.visibility's exact prediction of this tick over `horizon` s (believed points and bounds)."""

@@ -16,8 +16,8 @@ between the commands of the last LAG_TICKS ticks, so the controller counts δ ti
 towards each limit as motion already committed. Where (J.2) and the position box are disjoint the
 position-safe bound is kept (`merge_change`): the command then brakes harder than a_max, the drive
 saturates at a_max. Camera space takes the same rule per twist axis (ControllerConfig.acceleration_step).
-A supervisor stop (zero command) or a failed tick is not acceleration-limited either: zero is the safe
-side, the drive brakes.
+A supervisor stop (zero command), a failed tick and SOCO's visibility scale-down (core.visibility's last
+resort) are not acceleration-limited either: they are the safe side, the drive saturates and brakes.
 """
 import math
 from typing import Tuple

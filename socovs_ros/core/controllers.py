@@ -164,7 +164,8 @@ class VisualServoController:
                                      f'internal error: {type(exc).__name__}: {exc}')
         if self._joint_space and out.joint_velocities is None:
             out.joint_velocities = np.zeros(self.robot.n)
-        self._previous_twist = out.twist.tolist() if out.status == ControlStatus.OK else None
+        if not self._joint_space:
+            self._previous_twist = out.twist.tolist() if out.status == ControlStatus.OK else None
         out.solve_time_us = (time.perf_counter() - start) * 1e6
         return out
 

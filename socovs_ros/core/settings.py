@@ -12,6 +12,7 @@ from typing import Optional
 import numpy as np
 
 from socovs_ros.core.errors import ConfigError
+from socovs_ros.core.joint_limits import load_joint_accelerations
 from socovs_ros.core.plausibility import JointStateLimits, PlausibilityLimits
 from socovs_ros.core.pose import transform_from_xyz_rpy_deg
 from socovs_ros.core.robust_soco import HISTORY as LATENCY_HISTORY
@@ -66,7 +67,11 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
         linear_velocity_limit=values['linear_velocity_limit'],
         angular_velocity_limit=values['angular_velocity_limit'], axis_mask=tuple(values['axis_mask']),
         uncertainty=_uncertainty(values, space),
-        space=space, joint_limit_margin=values['joint_limit_margin'])
+        space=space, joint_limit_margin=values['joint_limit_margin'],
+        joint_accelerations=_joint_accelerations(values['joint_limits_file']),
+        drive_lag_s=values['drive_lag_s'],
+        linear_acceleration_limit=values['linear_acceleration_limit'] or None,
+        angular_acceleration_limit=values['angular_acceleration_limit'] or None)
     if values['max_latency_s'] >= LATENCY_HISTORY * dt:
         raise ConfigError(f'max_latency_s: must be below {LATENCY_HISTORY} ticks of 1/rate_hz '
                           f'({LATENCY_HISTORY * dt:g} s), got {values["max_latency_s"]}')
@@ -89,6 +94,16 @@ def _uncertainty(values: dict, space: str) -> Optional[Uncertainty]:
     only)."""
     u = Uncertainty(**{key: values[f'uncertainty_{key}'] for key in UNCERTAINTY_KEYS})
     return None if space != 'camera' or u.is_nominal else u
+
+
+def _joint_accelerations(path: str):
+    """joint_limits_file's acceleration limits (core.joint_limits); () for ''."""
+    if not path:
+        return ()
+    try:
+        return load_joint_accelerations(path)
+    except ConfigError as exc:
+        raise ConfigError(f'joint_limits_file: {exc}') from None
 
 
 def live_change_problem(values: dict, changes: dict) -> str:

@@ -131,7 +131,9 @@ class SocoController(VisualServoController):
             structure = ('joint', self.robot.n, tuple(self._twist_rows), config.image_bounds)
         else:
             free = self._free
-            rows = [int(k) for k in free if np.isfinite(self._v_upper[k])]
+            step = self._acceleration_step                # rows for a velocity or an acceleration bound
+            rows = [int(k) for k in free if np.isfinite(self._v_upper[k]) or
+                    (step is not None and np.isfinite(step[k]))]
             self._camera_rows = tuple(rows)
             self._camera_bounds = np.concatenate((self._v_upper[rows], -self._v_lower[rows]))
             structure = ('camera', tuple(free), tuple(self._v_lower), tuple(self._v_upper),
@@ -175,6 +177,10 @@ class SocoController(VisualServoController):
         return float(np.linalg.norm(ahead)) / now
 
     def _twist(self, features, depths, pose):
+        if self._acceleration_step is not None:     # this tick's velocity box (core.controllers)
+            lower, upper = (np.array(bound) for bound in self._tick_box)
+            rows = list(self._camera_rows)
+            self._camera_bounds = np.concatenate((upper[rows], -lower[rows]))
         data = self._tick_data(features, depths, pose)
         if data is None:
             return [0.0] * 6, 0
@@ -223,7 +229,7 @@ class SocoController(VisualServoController):
             return outputs[-1].joint_velocities, outputs[-1].iterations
         first, tightened = self._first_solve(solve, len(features), self._nominal_model())
         q = np.asarray(m.joint_positions, dtype=float)
-        window = self._window(features, depths, self.config.dt + self.latency_s,
+        window = self._window(features, depths, self.config.dt + self.latency_s + self._coasting(),
                               joint_motions(self.robot, q))
         reach = joint_reach(self.robot)
         if reach is not None:
@@ -235,6 +241,16 @@ class SocoController(VisualServoController):
         self._remainder = window.remainder if self._kappa == 1.0 else None
         return ControlOutput(outputs[-1].twist * self._kappa, ControlStatus.OK, '', 0.0, int(iterations),
                              qdot)
+
+    def _coasting(self) -> float:
+        """Joint space: how much longer than the tick the arm may keep moving after this command (s): a
+        lagging drive's δ (config.drive_lag_s), plus, with acceleration limits, half the time to brake at
+        a_max from the fastest speed this tick allows (the braking ramp's distance, q̇²/(2 a_max))."""
+        coasting = self.config.drive_lag_s
+        if self._acceleration is not None:
+            speed = np.abs(self._previous()) + np.asarray(self._acceleration) * self.config.dt
+            coasting += 0.5 * float(np.max(np.minimum(speed, self.robot.velocity) / self._acceleration))
+        return coasting
 
     def _window(self, features, depths, horizon, motions, start=None) -> Window:
         """core.visibility's exact prediction of this tick over `horizon` s (believed points and bounds)."""

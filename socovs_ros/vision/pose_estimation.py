@@ -1,6 +1,7 @@
 """Target pose from image points: solvePnP (IPPE for planar targets, SQPnP otherwise) or a homography.
 
-Methods: 'auto' (IPPE if the target is planar, else SQPnP), 'ippe', 'homography' (decomposition of
+Methods: 'auto' (IPPE if the target is planar, else SQPnP), 'ippe' (cv2.SOLVEPNP_IPPE_SQUARE for the
+4 corners of a square marker in its tag frame: vision.fiducial), 'homography' (decomposition of
 the plane-to-image homography, as the paper's PBVS does), 'sqpnp', 'iterative' (Levenberg-Marquardt
 from the previous pose, or from SQPnP without one). Every method but 'homography' ends with a
 Levenberg-Marquardt refinement of the chosen solution's reprojection error (`_refine`, on
@@ -55,6 +56,15 @@ def is_planar(points: np.ndarray, tol: float = 1e-6) -> bool:
     """True when the points (n, 3) lie on one plane."""
     centred = np.asarray(points, dtype=float) - np.mean(points, axis=0)
     return np.linalg.svd(centred, compute_uv=False)[-1] <= tol * max(1.0, np.abs(centred).max())
+
+
+def is_ippe_square(points: np.ndarray) -> bool:
+    """True for the 4 corners of a square in cv2.SOLVEPNP_IPPE_SQUARE's layout: (-h, h, 0), (h, h, 0),
+    (h, -h, 0), (-h, -h, 0)."""
+    if points.shape != (4, 3) or not points[0, 1] > 0:
+        return False
+    h = points[0, 1]
+    return bool(np.allclose(points, [[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]], atol=1e-12))
 
 
 def plane_frame(points: np.ndarray) -> np.ndarray:
@@ -123,6 +133,9 @@ def _candidates(model, image, camera, method, previous):
         ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, rvec, previous[:3, 3].reshape(3, 1).copy(),
                                       useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
         return [transform(cv2.Rodrigues(rvec)[0], tvec.reshape(3))] if ok else []
+    if method == 'ippe' and is_ippe_square(model):
+        return _solve_pnp(obj, img, K, cv2.SOLVEPNP_IPPE_SQUARE) or \
+            _solve_pnp(obj, img, K, cv2.SOLVEPNP_SQPNP)
     if method == 'ippe':        # in the points' plane frame (z = 0 there, as IPPE requires), then back
         T_target_plane = plane_frame(model)
         plane_points = points_in_frame(T_target_plane, model)

@@ -11,6 +11,12 @@ simply not seen. What is printed around the dots (the print's edge, digits, a lo
 `print_layout.PrintLayout`) is sampled from its texture in the target plane through the plane's
 homography, 4 samples per pixel. Without a print layout the background (lighting, texture, blur)
 is cached, so a frame costs the dots' bounding boxes and the noise.
+
+A fiducial marker (vision.fiducial) is drawn the same way as a print: its bits
+(cv2.aruco.generateImageMarker, MARKER_TEXELS_PER_CELL texels a cell, the quiet zone around) are a
+texture of the tag plane (texel edges on the cell edges) sampled through the exact homography at the
+MARKER_SAMPLES points of each pixel.
+Pixel centres are at integer coordinates (OpenCV's convention, that of core.camera and the tracker).
 """
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -23,6 +29,7 @@ from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import transform_points
 from socovs_ros.vision.camera_info import undistort_points
+from socovs_ros.vision.fiducial import QUIET_ZONE_CELLS, FiducialTarget
 from socovs_ros.vision.print_layout import PrintLayout, PrintTexture, draw_print, print_frame
 from socovs_ros.vision.projected_circle import circle_boundaries, circle_conics
 from socovs_ros.vision.target import DotTarget
@@ -30,6 +37,13 @@ from socovs_ros.vision.target import DotTarget
 ENCODINGS = ('mono8', 'bgr8')
 #: Default grey levels (background, dot) for each polarity.
 DEFAULT_LEVELS = {'dark_on_light': (200.0, 40.0), 'light_on_dark': (40.0, 220.0)}
+#: A marker's texture: texels across one cell of its bits ...
+MARKER_TEXELS_PER_CELL = 64
+#: Sample points of a pixel (offsets from its centre) for a print layout: a 2 x 2 grid ...
+PRINT_SAMPLES = ((-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25))
+#: ... and for a marker a 4 x 4 grid (its texture interpolated linearly: each sample is the mean over
+#: about a texel, so that an edge's coverage is not quantised in steps of the samples).
+MARKER_SAMPLES = tuple((du, dv) for dv in np.arange(-0.375, 0.5, 0.25) for du in np.arange(-0.375, 0.5, 0.25))
 _CACHE_SIZE = 8
 _cache = OrderedDict()
 
@@ -154,9 +168,10 @@ def _motion_kernel(length: float, direction_deg: float) -> np.ndarray:
 
 
 def _print_reflectance(camera: PinholeCamera, print_texture: PrintTexture, T_camera_plane: np.ndarray,
-                       umap: Optional[np.ndarray]) -> np.ndarray:
-    """Reflectance (H, W) of the print seen through the camera: the mean of 4 samples per pixel of the
-    texture, each through the plane-to-image homography (rays missing the plane see the surround)."""
+                       umap: Optional[np.ndarray], samples: tuple = PRINT_SAMPLES) -> np.ndarray:
+    """Reflectance (H, W) of the print seen through the camera: the mean over the sample points (du, dv)
+    of each pixel (offsets from its centre) of the texture, each through the plane-to-image homography
+    (rays missing the plane see the surround)."""
     K = camera.matrix
     H_image_plane = K @ np.column_stack((T_camera_plane[:3, 0], T_camera_plane[:3, 1], T_camera_plane[:3, 3]))
     H_plane_image = np.linalg.inv(H_image_plane)
@@ -167,7 +182,7 @@ def _print_reflectance(camera: PinholeCamera, print_texture: PrintTexture, T_cam
         u, v = umap[..., 0].astype(np.float64), umap[..., 1].astype(np.float64)
     total = np.zeros((camera.height, camera.width), np.float32)
     s, (x0, y0) = print_texture.texel_m, print_texture.origin
-    for du, dv in ((-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)):
+    for du, dv in samples:
         X = H_plane_image[:, 0, None, None] * (u + du) + H_plane_image[:, 1, None, None] * (v + dv) \
             + H_plane_image[:, 2, None, None]
         behind = X[2] <= 0
@@ -176,7 +191,18 @@ def _print_reflectance(camera: PinholeCamera, print_texture: PrintTexture, T_cam
         map_y = np.where(behind, -1e6, (X[1] / w - y0) / s).astype(np.float32)
         total += cv2.remap(print_texture.reflectance, map_x, map_y, cv2.INTER_LINEAR,
                            borderMode=cv2.BORDER_CONSTANT, borderValue=print_texture.outside_level)
-    return total / 4
+    return total / len(samples)
+
+
+def marker_texture(target: FiducialTarget, print_level: float, ink_level: float) -> PrintTexture:
+    """The marker and its quiet zone as a texture of the tag plane (x right, y up: the printed top row
+    at y = +size / 2); texel edges fall on the cell edges, so the black square's edge is exact."""
+    k = MARKER_TEXELS_PER_CELL
+    bits = np.pad(target.bits(k), QUIET_ZONE_CELLS * k, constant_values=255)[::-1]
+    reflectance = ink_level + (print_level - ink_level) * bits.astype(np.float32) / 255.0
+    texel = target.size / (target.cells * k)
+    origin = np.full(2, -bits.shape[0] / 2 * texel + texel / 2)
+    return PrintTexture(np.ascontiguousarray(reflectance, dtype=np.float32), origin, texel, print_level)
 
 
 def _noise_field(width: int, height: int) -> np.ndarray:
@@ -241,20 +267,57 @@ def _sensor(image: np.ndarray, options: RenderOptions) -> np.ndarray:
     return image
 
 
-def render_target(camera: PinholeCamera, target: DotTarget, T_camera_target: np.ndarray,
+def render_target(camera: PinholeCamera, target, T_camera_target: np.ndarray,
                   options: RenderOptions = RenderOptions()) -> RenderedImage:
-    """Render the target seen from T_camera_target (the target in the camera optical frame)."""
+    """Render the target (a DotTarget or a FiducialTarget) seen from T_camera_target (the target in the
+    camera optical frame)."""
     options.validate()
     T = np.asarray(T_camera_target, dtype=float)
     width, height = camera.width, camera.height
-    background_level, dot_level = options.levels(target.polarity)
-    scene = _cached(('background', width, height, background_level, options.texture_amplitude,
+    levels = options.levels(target.polarity)
+    scene = _cached(('background', width, height, levels[0], options.texture_amplitude,
                      options.texture_scale_px, options.lighting_gradient, options.lighting_direction_deg,
                      options.vignetting, options.blur_sigma, options.motion_blur_px,
                      options.motion_direction_deg),
-                    lambda: _background(width, height, options, background_level))
+                    lambda: _background(width, height, options, levels[0]))
     umap = None if not camera.has_distortion else \
         _cached(('undistortion', camera), lambda: _undistortion_map(camera))
+    if isinstance(target, FiducialTarget):
+        image, visible = _marker_image(camera, target, T, scene, umap, options, levels)
+    else:
+        image, visible = _dot_image(camera, target, T, scene, umap, options, levels)
+    image = _sensor(image, options)
+    centres_camera = transform_points(T, target.points)
+    in_front = centres_camera[:, 2] > 0
+    centres = np.full((len(target.points), 2), np.nan)
+    centres_undistorted = np.full((len(target.points), 2), np.nan)
+    centres[in_front] = camera.project(centres_camera[in_front])
+    centres_undistorted[in_front] = camera.project(centres_camera[in_front], distort=False)
+    return RenderedImage(image, centres, centres_undistorted, visible, T.copy())
+
+
+def _marker_image(camera: PinholeCamera, target: FiducialTarget, T: np.ndarray, scene: dict,
+                  umap: Optional[np.ndarray], options: RenderOptions, levels: tuple) -> tuple:
+    """Radiance (H, W) of a marker and its quiet zone, and which corners are in the image (4,)."""
+    if not options.print_layout.empty:
+        raise ConfigError('print_layout: not drawn around a fiducial marker')
+    texture = _cached(('marker', target, levels), lambda: marker_texture(target, *levels))
+    reflectance = _print_reflectance(camera, texture, T, umap, MARKER_SAMPLES)
+    image = _blur(scene['lighting'] * scene['grain'] * reflectance, options)
+    corners = transform_points(T, target.points)
+    visible = corners[:, 2] > 0
+    corners_px = camera.project(corners[visible])
+    visible[visible] = (corners_px >= 0).all(axis=1) & (corners_px[:, 0] <= camera.width - 1) & \
+        (corners_px[:, 1] <= camera.height - 1)
+    return image, visible
+
+
+def _dot_image(camera: PinholeCamera, target: DotTarget, T: np.ndarray, scene: dict,
+               umap: Optional[np.ndarray], options: RenderOptions, levels: tuple) -> tuple:
+    """Radiance (H, W) of the dots (exact conics) on the scene or the print layout, and which dots are
+    wholly in the image (n,)."""
+    width, height = camera.width, camera.height
+    background_level, dot_level = levels
     layout = options.print_layout
     if layout.empty:
         image = scene['blurred'].copy()
@@ -286,11 +349,4 @@ def render_target(camera: PinholeCamera, target: DotTarget, T_camera_target: np.
         change = (scene['lighting'][region] * dot_level - scene['radiance'][region]) * coverage
         image[region] += _blur(change.astype(np.float32), options, cv2.BORDER_CONSTANT)
 
-    image = _sensor(image, options)
-    centres_camera = transform_points(T, target.points)
-    in_front = centres_camera[:, 2] > 0
-    centres = np.full((len(radii), 2), np.nan)
-    centres_undistorted = np.full((len(radii), 2), np.nan)
-    centres[in_front] = camera.project(centres_camera[in_front])
-    centres_undistorted[in_front] = camera.project(centres_camera[in_front], distort=False)
-    return RenderedImage(image, centres, centres_undistorted, visible, T.copy())
+    return image, visible

@@ -3,11 +3,13 @@
 YAML fields: `points` (n >= 4 rows of [x, y, z] metres, target frame), `dot_diameters` (one per
 point, metres) or a single `dot_diameter`, `polarity` (dark_on_light | light_on_dark). Each dot
 lies in the target's plane when the points are coplanar, otherwise in a plane z = const.
+A target file may instead be one marker, `fiducial: {family, id, size}` (vision.fiducial).
 """
 from dataclasses import dataclass
 from functools import cached_property
 from itertools import combinations
 from pathlib import Path
+from typing import Union
 
 import numpy as np
 
@@ -15,6 +17,7 @@ from socovs_ros.core.config_file import read_yaml_mapping
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import points_in_frame
 from socovs_ros.core.scenario import scenario_from_dict
+from socovs_ros.vision.fiducial import FiducialTarget, fiducial_from_mapping
 from socovs_ros.vision.pose_estimation import is_planar, plane_frame
 from socovs_ros.vision.projected_circle import plane_basis
 
@@ -114,8 +117,9 @@ def default_dot_diameters(points: np.ndarray) -> np.ndarray:
     return DEFAULT_LARGEST_DOT * smallest_spacing(points) / DEFAULT_SIZE_STEP ** np.arange(n - 1, -1, -1)
 
 
-def target_from_mapping(points, mapping, where: str = 'target') -> DotTarget:
-    """A target from points and an optional mapping {dot_diameters | dot_diameter, polarity}.
+def target_from_mapping(points, mapping, where: str = 'target') -> Union[DotTarget, FiducialTarget]:
+    """A target from points and an optional mapping {dot_diameters | dot_diameter, polarity}, or
+    {fiducial: {family, id, size}} (then the points must be the marker's corners).
 
     Without a mapping (None) or without diameters: `default_dot_diameters`, dark on light.
     """
@@ -123,6 +127,8 @@ def target_from_mapping(points, mapping, where: str = 'target') -> DotTarget:
         mapping = {}
     if not isinstance(mapping, dict):
         raise ConfigError(f'{where}: expected a mapping with dot_diameters or dot_diameter, polarity')
+    if 'fiducial' in mapping:
+        return _fiducial_of_points(points, mapping, where)
     unknown = sorted(set(mapping) - {'dot_diameters', 'dot_diameter', 'polarity'})
     if unknown:
         raise ConfigError(f'{where}: {unknown[0]}: unknown field (expected dot_diameters or dot_diameter, '
@@ -143,20 +149,39 @@ def target_from_mapping(points, mapping, where: str = 'target') -> DotTarget:
         raise ConfigError(f'{where}: {error}') from None
 
 
-def load_target(path) -> DotTarget:
+def _only_fiducial(mapping: dict, where: str) -> FiducialTarget:
+    """The marker of a mapping whose one key is `fiducial`."""
+    if len(mapping) > 1:
+        raise ConfigError(f'{where}: {sorted(set(mapping) - {"fiducial"})[0]}: not allowed beside fiducial')
+    return fiducial_from_mapping(mapping['fiducial'], where)
+
+
+def _fiducial_of_points(points, mapping: dict, where: str) -> FiducialTarget:
+    """The marker of a {fiducial: ...} mapping, whose corners must be `points` (a case's target_points)."""
+    target = _only_fiducial(mapping, where)
+    points = _number_array(points, 'points')
+    if points.shape != target.points.shape or not np.allclose(points, target.points, atol=1e-9):
+        raise ConfigError(f'{where}: points: must be the marker\'s corners {target.points.tolist()} '
+                          '(top-left, top-right, bottom-right, bottom-left)')
+    return target
+
+
+def load_target(path) -> Union[DotTarget, FiducialTarget]:
     """Read a target YAML file; ConfigError with one line naming the bad field."""
-    data = read_yaml_mapping(path, 'target file (points, dot_diameters, polarity)')
+    data = read_yaml_mapping(path, 'target file (points, dot_diameters, polarity, or fiducial)')
+    if 'fiducial' in data:
+        return _only_fiducial(data, str(path))
     if 'points' not in data:
         raise ConfigError(f'{path}: points: missing')
     mapping = {key: value for key, value in data.items() if key != 'points'}
     return target_from_mapping(data['points'], mapping, where=str(path))
 
 
-def load_target_or_case(path) -> DotTarget:
+def load_target_or_case(path) -> Union[DotTarget, FiducialTarget]:
     """The target of a target file (`points`, ...) or of a scenario file (`target_points` and its
     `target:` mapping, e.g. config/cases/*.yaml); ConfigError naming the file otherwise."""
     data = read_yaml_mapping(path, 'target file (points, dot_diameters, polarity) or case file')
-    if 'points' in data:
+    if 'points' in data or 'fiducial' in data:
         return load_target(path)
     if 'target_points' not in data:
         raise ConfigError(f'{path}: neither a target file (points: missing) nor a case file '

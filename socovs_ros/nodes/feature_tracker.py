@@ -1,4 +1,8 @@
-"""feature_tracker: the dot target's image points and pose in every camera image.
+"""feature_tracker: the target's image points and pose in every camera image.
+
+The target (`target_file`, else the `scenario`'s) is dots (vision.tracker) or one fiducial marker
+(`fiducial:` target files: vision.fiducial_tracker, its 4 corners the points; the same outputs, statuses
+and pose check; only the image and pose options apply to it).
 
 Subscribes `camera/image_raw` (sensor_msgs/Image, sensor-data QoS; mono8, mono16, bgr8, rgb8, bgra8,
 rgba8, bayer_{rggb,bggr,gbrg,grbg}8, yuv422, yuv422_yuy2, converted to mono8 as cv_bridge does:
@@ -62,8 +66,9 @@ from socovs_ros.nodes.runtime import run
 from socovs_ros.nodes.targets import dot_target
 from socovs_ros.vision.debug_view import check_overlays, debug_image
 from socovs_ros.vision.encodings import ENCODINGS, ImageFormatError, image_from_buffer
+from socovs_ros.vision.fiducial_tracker import make_tracker
 from socovs_ros.vision.session import TrackingSession
-from socovs_ros.vision.tracker import DotTracker, TrackerOptions
+from socovs_ros.vision.tracker import TrackerOptions
 from socovs_ros.vision.tracker_parameters import tracker_options
 
 OUTPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
@@ -127,7 +132,7 @@ class FeatureTrackerNode(Node):
             self.guard.reject('camera_info', str(error))
             return
         if self.tracker is None:
-            self.tracker = DotTracker(self.target, self.camera_info.camera, **asdict(self.params.settings))
+            self.tracker = make_tracker(self.target, self.camera_info.camera, **asdict(self.params.settings))
             # the hint is valid for prior_timeout from the first calibration, not from the node's start:
             # a camera driver (or the mock) that comes up seconds later must not find it expired
             self.session = TrackingSession(self.tracker, self.hint, self._now())

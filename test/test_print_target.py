@@ -87,3 +87,53 @@ def test_a_target_that_is_not_flat_cannot_be_printed(tmp_path):
     done = run('print', ROOT / 'config' / 'cases' / 'case6_noncoplanar.yaml', '--out', tmp_path)
     assert done.returncode == 2 and 'must lie in a plane' in done.stderr
     assert len(done.stderr.splitlines()) == 1 and not list(tmp_path.iterdir())
+
+
+MARKER = ROOT / 'config' / 'targets' / 'apriltag_36h11_8.yaml'
+
+
+def _svg_rects(path: Path):
+    """(height mm, rects (x, y, w, h) mm with y up) of the SVG's filled black rectangles."""
+    root = ET.parse(path).getroot()
+    height = float(root.get('height').removesuffix('mm'))
+    rects = [[float(r.get(k)) for k in ('x', 'y', 'width', 'height')] for r in root.findall(f'{SVG}rect')
+             if r.get('fill') == 'rgb(0,0,0)']
+    return height, np.array([[x, height - y - h, w, h] for x, y, w, h in rects])
+
+
+def _pdf_rects(data: bytes):
+    found = re.findall(r'0\.000 g ([-\d.]+) ([-\d.]+) ([-\d.]+) ([-\d.]+) re f', data.decode('latin-1'))
+    return np.array([[float(v) / MM_TO_PT for v in m] for m in found])
+
+
+def test_a_marker_prints_at_its_size_and_decodes_as_its_id(tmp_path):
+    """The black square is `size` across in the SVG and the PDF; the SVG's cells rasterised (10 px/mm,
+    pixel centres at integers) are detected by cv2.aruco as id 8 of tag36h11, its corners where the
+    square is; the page says the family, id and size."""
+    import cv2
+
+    done = run('print', MARKER, '--out', tmp_path)
+    assert done.returncode == 0, done.stderr
+    target = load_target_or_case(MARKER)
+    edge = 1e3 * target.size
+    _, rects = _svg_rects(tmp_path / 'apriltag_36h11_8.svg')
+    pdf = _pdf_rects((tmp_path / 'apriltag_36h11_8.pdf').read_bytes())
+    for found in (rects, pdf):
+        low, high = found[:, :2].min(axis=0), (found[:, :2] + found[:, 2:]).max(axis=0)
+        np.testing.assert_allclose(high - low, [edge, edge], atol=1e-3)
+    np.testing.assert_allclose(np.sort(rects, axis=0), np.sort(pdf, axis=0), atol=1e-3)
+    scale, quiet = 10.0, 2 * edge / target.cells
+    low = rects[:, :2].min(axis=0) - quiet
+    side = int(round((edge + 2 * quiet) * scale))
+    image = np.full((side, side), 255, np.uint8)
+    for x, y, w, h in rects:      # y up on the page, rows down in the image
+        c0, c1 = (np.array([x, x + w]) - low[0]) * scale
+        r0, r1 = side - (np.array([y + h, y]) - low[1]) * scale
+        image[int(round(r0)):int(round(r1)), int(round(c0)):int(round(c1))] = 0
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11))
+    corners, ids, _ = detector.detectMarkers(image)
+    assert ids is not None and ids.ravel().tolist() == [8]
+    a, b = quiet * scale - 0.5, (quiet + edge) * scale - 0.5       # pixel centres at integers
+    np.testing.assert_allclose(corners[0].reshape(4, 2), [[a, a], [b, a], [b, b], [a, b]], atol=1.5)
+    svg = (tmp_path / 'apriltag_36h11_8.svg').read_text()
+    assert 'apriltag_36h11 id 8' in svg and f'{edge:.1f} mm' in svg

@@ -1,9 +1,10 @@
-"""socovs-target: a dot target as a page to print at true scale.
+"""socovs-target: a dot target or a fiducial marker as a page to print at true scale.
 
     socovs-target print TARGET.yaml|CASE.yaml [--out DIR]
 
 writes DIR/<name>.pdf and DIR/<name>.svg (vision.print_target): the dots, their indices, the target
-frame's axes, a 50 mm scale bar and how to check the print with a ruler. Print at 100 % ("actual
+frame's axes (a marker: its cells, quiet zone, corner indices, family and id), a 50 mm scale bar and
+how to check the print with a ruler. Print at 100 % ("actual
 size", no "fit to page"), then measure the scale bar. Exit status 0, or 2 for a bad file or argument
 (one line on stderr).
 """
@@ -17,7 +18,8 @@ from socovs_ros.vision.target import load_target_or_case
 
 
 def main(argv=None) -> int:
-    parser = OneLineParser(prog='socovs-target', description='Dot targets: a page to print at true scale.')
+    parser = OneLineParser(prog='socovs-target',
+                           description='Dot and marker targets: a page to print at true scale.')
     commands = parser.add_subparsers(dest='command', required=True, parser_class=OneLineParser)
     printing = commands.add_parser('print', help='write the target as PDF and SVG at true scale')
     printing.add_argument('target', help='a target file (config/targets) or a case file (config/cases)')

@@ -6,13 +6,18 @@ frame's x and y axes as thin lines from its origin (z points out of the page, to
 side the cases' goals look from), a 50 mm scale bar and the line that says how to check the print
 with a ruler. Page coordinates are millimetres with y up (PDF's own; the SVG writer flips them); the
 target's plane coordinates map onto them without scaling or mirroring.
+
+A fiducial marker (vision.fiducial) is printed as its black cells (filled rectangles, the square `size`
+across), a grey cut line around its white quiet zone (QUIET_ZONE_CELLS), the corner indices (target
+order), its family and id, and the same scale bar.
 """
 from dataclasses import dataclass, field
-from typing import List
+from typing import List, Union
 
 import numpy as np
 
 from socovs_ros.core.errors import ConfigError
+from socovs_ros.vision.fiducial import QUIET_ZONE_CELLS, FiducialTarget
 from socovs_ros.vision.target import DotTarget
 
 MM_TO_PT = 72.0 / 25.4
@@ -35,10 +40,14 @@ class Page:
     circles: List[tuple] = field(default_factory=list)  # (x, y, r, grey 0..1)
     lines: List[tuple] = field(default_factory=list)    # (x0, y0, x1, y1, width, grey)
     texts: List[tuple] = field(default_factory=list)    # (x, y, size, grey, text)
+    rects: List[tuple] = field(default_factory=list)    # (x, y, w, h, grey) filled
 
 
-def layout(target: DotTarget, margin_mm: float = MARGIN_MM) -> Page:
-    """The page of a coplanar target: its dots, their indices, the frame's axes, the scale bar, the note."""
+def layout(target: Union[DotTarget, FiducialTarget], margin_mm: float = MARGIN_MM) -> Page:
+    """The page of a coplanar target: its dots, their indices, the frame's axes, the scale bar, the note;
+    or of a marker (`marker_layout`)."""
+    if isinstance(target, FiducialTarget):
+        return marker_layout(target, margin_mm)
     if not target.planar or not np.allclose(target.points[:, 2], target.points[0, 2]):
         raise ConfigError('print: the target must lie in a plane z = const of its frame to be printed on '
                           'one sheet')
@@ -68,22 +77,53 @@ def layout(target: DotTarget, margin_mm: float = MARGIN_MM) -> Page:
                            0.25, axis_grey))
         page.texts.append((float(origin[0] + dx + 1.0), float(origin[1] + dy + 1.0), TEXT_MM, axis_grey,
                            name))
-    _footer(page, target, xy, margin_mm)
+    spacing = np.linalg.norm(xy[1] - xy[0])
+    diameters = ', '.join(f'{1e3 * d:.1f}' for d in target.dot_diameters)
+    _footer(page, [f'the bar is {SCALE_BAR_MM:.1f} mm, dots 0 and 1 are {spacing:.1f} mm apart (centres).',
+                   f'Dot diameters {diameters} mm; target frame x, y as drawn, z out of the page.'],
+            margin_mm)
     return page
 
 
-def _footer(page: Page, target: DotTarget, xy: np.ndarray, margin_mm: float) -> None:
-    """The scale bar with 10 mm ticks and the lines of text."""
+def marker_layout(target: FiducialTarget, margin_mm: float = MARGIN_MM) -> Page:
+    """The page of a marker: its black cells at true size (rows of cells merged into rectangles), the cut
+    line of its quiet zone, the corner indices, the family and id, the scale bar and the note."""
+    edge = 1e3 * target.size
+    cell = edge / target.cells
+    quiet = QUIET_ZONE_CELLS * cell
+    label = TEXT_MM + 2.0
+    width = max(edge + 2 * (quiet + margin_mm + label), MIN_WIDTH_MM)
+    height = edge + 2 * (quiet + margin_mm + label) + FOOTER_MM
+    x0, top = (width - edge) / 2.0, FOOTER_MM + margin_mm + label + quiet + edge    # the square's top-left
+    page = Page(float(width), float(height))
+    for row, bits in enumerate(target.bits(1) == 0):
+        runs = np.flatnonzero(np.diff(np.concatenate(([0], bits.astype(int), [0]))))
+        for start, stop in zip(runs[::2], runs[1::2]):
+            page.rects.append((float(x0 + start * cell), float(top - (row + 1) * cell),
+                               float((stop - start) * cell), float(cell), 0.0))
+    low, high = (x0 - quiet, top - edge - quiet), (x0 + edge + quiet, top + quiet)
+    for a, b in (((low[0], low[1]), (high[0], low[1])), ((high[0], low[1]), (high[0], high[1])),
+                 ((high[0], high[1]), (low[0], high[1])), ((low[0], high[1]), (low[0], low[1]))):
+        page.lines.append((*map(float, a), *map(float, b), 0.2, 0.75))
+    for i, (x, y, _) in enumerate(1e3 * target.points):
+        spot = (x0 + edge / 2 + x * (1 + 2 * label / edge), top - edge / 2 + y * (1 + 2 * label / edge))
+        page.texts.append((float(spot[0] - TEXT_MM / 3.0), float(spot[1] - TEXT_MM / 2.0), TEXT_MM, 0.55,
+                           str(i)))
+    _footer(page, [f'the bar is {SCALE_BAR_MM:.1f} mm, the black square {edge:.1f} mm across. Keep the '
+                   'white border (cut on the grey line).',
+                   f'Marker {target.family} id {target.id}; corners 0-3 are the target points; tag frame: '
+                   'origin at the centre, x right, y up, z out of the page.'], margin_mm)
+    return page
+
+
+def _footer(page: Page, lines: List[str], margin_mm: float) -> None:
+    """The scale bar with 10 mm ticks, the line that says how to print, and the target's lines of text."""
     x0, y0 = margin_mm, margin_mm + 16.0
     page.lines.append((x0, y0, x0 + SCALE_BAR_MM, y0, 0.5, 0.0))
     for k in range(int(SCALE_BAR_MM / 10.0) + 1):
         page.lines.append((x0 + 10.0 * k, y0, x0 + 10.0 * k, y0 + (3.0 if k % 5 else 5.0), 0.3, 0.0))
     page.texts.append((x0 + SCALE_BAR_MM + 3.0, y0, TEXT_MM, 0.0, f'{SCALE_BAR_MM:.0f} mm'))
-    spacing = np.linalg.norm(xy[1] - xy[0])
-    diameters = ', '.join(f'{1e3 * d:.1f}' for d in target.dot_diameters)
-    lines = ['Print at 100 % (actual size, no fit to page). Check with a ruler:',
-             f'the bar is {SCALE_BAR_MM:.1f} mm, dots 0 and 1 are {spacing:.1f} mm apart (centres).',
-             f'Dot diameters {diameters} mm; target frame x, y as drawn, z out of the page.']
+    lines = ['Print at 100 % (actual size, no fit to page). Check with a ruler:', *lines]
     page.texts += [(x0, y0 - 6.0 - 4.0 * k, TEXT_MM, 0.0, text) for k, text in enumerate(lines)]
 
 
@@ -101,6 +141,9 @@ def page_svg(page: Page) -> str:
     if page.panel:
         x, y, w, h = page.panel
         out.append(f'<rect x="{x:.4f}" y="{H - y - h:.4f}" width="{w:.4f}" height="{h:.4f}" fill="black"/>')
+    for x, y, w, h, grey in page.rects:
+        out.append(f'<rect x="{x:.4f}" y="{H - y - h:.4f}" width="{w:.4f}" height="{h:.4f}" '
+                   f'fill="{_svg_grey(grey)}"/>')
     for x, y, r, grey in page.circles:
         out.append(f'<circle cx="{x:.4f}" cy="{H - y:.4f}" r="{r:.4f}" fill="{_svg_grey(grey)}"/>')
     for x0, y0, x1, y1, w, grey in page.lines:
@@ -128,6 +171,8 @@ def _pdf_content(page: Page) -> str:
     if page.panel:
         x, y, w, h = (v * s for v in page.panel)
         ops.append(f'0 g {x:.4f} {y:.4f} {w:.4f} {h:.4f} re f')
+    for x, y, w, h, grey in page.rects:
+        ops.append(f'{grey:.3f} g {x * s:.4f} {y * s:.4f} {w * s:.4f} {h * s:.4f} re f')
     for x, y, r, grey in page.circles:
         ops.append(f'{grey:.3f} g ' + _pdf_circle(x * s, y * s, r * s))
     for x0, y0, x1, y1, w, grey in page.lines:

@@ -168,19 +168,20 @@ def _motion_kernel(length: float, direction_deg: float) -> np.ndarray:
 
 
 def _print_reflectance(camera: PinholeCamera, print_texture: PrintTexture, T_camera_plane: np.ndarray,
-                       umap: Optional[np.ndarray], samples: tuple = PRINT_SAMPLES) -> np.ndarray:
-    """Reflectance (H, W) of the print seen through the camera: the mean over the sample points (du, dv)
-    of each pixel (offsets from its centre) of the texture, each through the plane-to-image homography
-    (rays missing the plane see the surround)."""
+                       umap: Optional[np.ndarray], samples: tuple = PRINT_SAMPLES,
+                       window: Optional[tuple] = None) -> np.ndarray:
+    """Reflectance (H, W) of the print seen through the camera, or of its `window` (x0, y0, x1, y1) of the
+    image: the mean over the sample points (du, dv) of each pixel (offsets from its centre) of the
+    texture, each through the plane-to-image homography (rays missing the plane see the surround)."""
     K = camera.matrix
     H_image_plane = K @ np.column_stack((T_camera_plane[:3, 0], T_camera_plane[:3, 1], T_camera_plane[:3, 3]))
     H_plane_image = np.linalg.inv(H_image_plane)
+    x0, y0, x1, y1 = window or (0, 0, camera.width, camera.height)
     if umap is None:
-        u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64),
-                           np.arange(camera.height, dtype=np.float64))
+        u, v = np.meshgrid(np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64))
     else:
-        u, v = umap[..., 0].astype(np.float64), umap[..., 1].astype(np.float64)
-    total = np.zeros((camera.height, camera.width), np.float32)
+        u, v = umap[y0:y1, x0:x1, 0].astype(np.float64), umap[y0:y1, x0:x1, 1].astype(np.float64)
+    total = np.zeros(u.shape, np.float32)
     s, (x0, y0) = print_texture.texel_m, print_texture.origin
     for du, dv in samples:
         X = H_plane_image[:, 0, None, None] * (u + du) + H_plane_image[:, 1, None, None] * (v + dv) \
@@ -302,7 +303,11 @@ def _marker_image(camera: PinholeCamera, target: FiducialTarget, T: np.ndarray, 
     if not options.print_layout.empty:
         raise ConfigError('print_layout: not drawn around a fiducial marker')
     texture = _cached(('marker', target, levels), lambda: marker_texture(target, *levels))
-    reflectance = _print_reflectance(camera, texture, T, umap, MARKER_SAMPLES)
+    reflectance = np.full((camera.height, camera.width), texture.outside_level, np.float32)
+    window = _texture_window(camera, texture, T)
+    if window is not None:
+        reflectance[window[1]:window[3], window[0]:window[2]] = \
+            _print_reflectance(camera, texture, T, umap, MARKER_SAMPLES, window)
     image = _blur(scene['lighting'] * scene['grain'] * reflectance, options)
     corners = transform_points(T, target.points)
     visible = corners[:, 2] > 0
@@ -310,6 +315,24 @@ def _marker_image(camera: PinholeCamera, target: FiducialTarget, T: np.ndarray, 
     visible[visible] = (corners_px >= 0).all(axis=1) & (corners_px[:, 0] <= camera.width - 1) & \
         (corners_px[:, 1] <= camera.height - 1)
     return image, visible
+
+
+def _texture_window(camera: PinholeCamera, texture: PrintTexture, T_camera_plane: np.ndarray):
+    """(x0, y0, x1, y1) of the image that holds the texture's image (its outline projected, 2 px around:
+    lens distortion bends the outline between the points), the whole image when part of it is behind
+    the camera, None when it is not in the image."""
+    rows, cols = texture.reflectance.shape
+    s, (x0, y0) = texture.texel_m, texture.origin - texture.texel_m / 2
+    t = np.linspace(0.0, 1.0, 17)[:, None]
+    corners = np.array([[x0, y0], [x0 + cols * s, y0], [x0 + cols * s, y0 + rows * s], [x0, y0 + rows * s]])
+    outline = np.concatenate([a + t * (b - a) for a, b in zip(corners, np.roll(corners, -1, axis=0))])
+    points = transform_points(T_camera_plane, np.column_stack((outline, np.zeros(len(outline)))))
+    if not (points[:, 2] > 0).all():
+        return 0, 0, camera.width, camera.height
+    px = camera.project(points)
+    low = np.clip(np.floor(px.min(axis=0)) - 2, 0, (camera.width, camera.height)).astype(int)
+    high = np.clip(np.ceil(px.max(axis=0)) + 3, 0, (camera.width, camera.height)).astype(int)
+    return None if (high <= low).any() else (low[0], low[1], high[0], high[1])
 
 
 def _dot_image(camera: PinholeCamera, target: DotTarget, T: np.ndarray, scene: dict,

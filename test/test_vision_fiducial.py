@@ -166,3 +166,24 @@ def test_a_behind_the_camera_corner_is_not_visible():
     rendered = render_target(CAMERA, TAG, pose(0, 0, 0, (0.5, 0.0)))
     assert not rendered.visible.any()
     assert transform_points(pose(), TAG.points)[:, 2].min() > 0
+
+
+def test_the_marker_case_is_seen_at_its_start_and_goal_and_round_trips(tmp_path):
+    """config/cases/exp1_translation_apriltag.yaml: its target is the marker whose corners are its
+    target_points; the renderer and the tracker (the believed camera) agree at both ends of the task;
+    the target file the demo writes into its bag reads back as the same marker."""
+    from socovs_ros.core.scenario import load_scenario
+    from socovs_ros.vision.target import target_yaml
+
+    path = CONFIG / 'cases' / 'exp1_translation_apriltag.yaml'
+    scenario = load_scenario(path)
+    target = load_target_or_case(path)
+    assert target == FiducialTarget('apriltag_36h11', 8, 0.03)
+    for T_target_camera in (scenario.initial_pose, scenario.desired_pose):
+        rendered = render_target(scenario.camera, target, invert_transform(T_target_camera))
+        assert rendered.visible.all()
+        result = make_tracker(target, scenario.controller_camera).process(rendered.image)
+        assert result.status == 'ok', result.reason
+        assert np.abs(result.points_px - rendered.centres_undistorted_px).max() < 0.1
+    (tmp_path / 'target.yaml').write_text(target_yaml(target, 'the demo\'s target'))
+    assert load_target(tmp_path / 'target.yaml') == target

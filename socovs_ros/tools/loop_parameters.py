@@ -28,11 +28,11 @@ def taught_goal(scenario) -> dict:
     from socovs_ros.core.pose import invert_transform, xyz_rpy_deg_from_transform
     from socovs_ros.vision.renderer import render_target
     from socovs_ros.vision.target import target_from_mapping
-    from socovs_ros.vision.tracker import DotTracker
+    from socovs_ros.vision.fiducial_tracker import make_tracker
     target = target_from_mapping(scenario.target_points, scenario.target)
     T_camera_target = invert_transform(scenario.desired_pose)
     image = render_target(scenario.camera, target, T_camera_target).image
-    seen = DotTracker(target, scenario.controller_camera).process(image, 'mono8', pose_hint=T_camera_target)
+    seen = make_tracker(target, scenario.controller_camera).process(image, 'mono8', pose_hint=T_camera_target)
     if seen.status != 'ok':
         raise ConfigError(f'{scenario.name}: the tracker does not see the target at the desired pose: '
                           f'{seen.status}: {seen.reason}')

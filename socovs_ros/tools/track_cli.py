@@ -44,10 +44,11 @@ from socovs_ros.tools.cli import OneLineParser
 from socovs_ros.tools.track_sources import BAG_TARGET, Bag, Frame, read_image, sequence_files, sequence_frames
 from socovs_ros.vision.camera_info import load_camera_info
 from socovs_ros.vision.debug_view import debug_image
+from socovs_ros.vision.fiducial_tracker import make_tracker
 from socovs_ros.vision.pose_estimation import estimate_pose, undistort_pixels
 from socovs_ros.vision.session import TrackingSession
 from socovs_ros.vision.target import load_target_or_case
-from socovs_ros.vision.tracker import DotTracker, TrackResult
+from socovs_ros.vision.tracker import TrackResult
 from socovs_ros.vision.tracker_parameters import OPTION_SPECS, tracker_options
 
 CONTACT_SHEET_FRAMES = 48
@@ -279,7 +280,7 @@ def main(argv=None) -> int:
         camera = load_camera_info(args.camera_info) if args.camera_info else (bag.camera() if bag else None)
         if camera is None:
             raise ConfigError('--camera-info: required' + (' (the bag has no CameraInfo)' if bag else ''))
-        tracker = DotTracker(target, camera, **asdict(_options(args, target)))
+        tracker = make_tracker(target, camera, **asdict(_options(args, target)))
         hint = parse_hint(args.hint, target, camera) if args.hint else None
         if args.image:
             image, encoding = read_image(args.image)

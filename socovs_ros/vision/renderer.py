@@ -195,6 +195,29 @@ def _print_reflectance(camera: PinholeCamera, print_texture: PrintTexture, T_cam
     return total / len(samples)
 
 
+def _warped_reflectance(camera: PinholeCamera, print_texture: PrintTexture, T_camera_plane: np.ndarray,
+                        samples: tuple, window: tuple) -> Optional[np.ndarray]:
+    """`_print_reflectance` without lens distortion by cv2.warpPerspective (one homography per sample
+    point, about 4 times faster); None when a ray of the window misses the plane (then a homography
+    does not describe the image)."""
+    K = camera.matrix
+    H_image_plane = K @ np.column_stack((T_camera_plane[:3, 0], T_camera_plane[:3, 1], T_camera_plane[:3, 3]))
+    x0, y0, x1, y1 = window
+    corners = np.array([[x0, y0, 1.0], [x1, y0, 1.0], [x0, y1, 1.0], [x1, y1, 1.0]])
+    if not (np.linalg.solve(H_image_plane, corners.T)[2] > 0).all():     # w is affine in the pixel
+        return None
+    s, (ox, oy) = print_texture.texel_m, print_texture.origin
+    plane_to_texel = np.array([[1 / s, 0.0, -ox / s], [0.0, 1 / s, -oy / s], [0.0, 0.0, 1.0]])
+    total = np.zeros((y1 - y0, x1 - x0), np.float32)
+    for du, dv in samples:
+        shift = np.array([[1.0, 0.0, x0 + du], [0.0, 1.0, y0 + dv], [0.0, 0.0, 1.0]])
+        M = plane_to_texel @ np.linalg.solve(H_image_plane, shift)
+        total += cv2.warpPerspective(print_texture.reflectance, M, (x1 - x0, y1 - y0),
+                                     flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=print_texture.outside_level)
+    return total / len(samples)
+
+
 def marker_texture(target: FiducialTarget, print_level: float, ink_level: float) -> PrintTexture:
     """The marker and its quiet zone as a texture of the tag plane (x right, y up: the printed top row
     at y = +size / 2); texel edges fall on the cell edges, so the black square's edge is exact."""
@@ -306,8 +329,9 @@ def _marker_image(camera: PinholeCamera, target: FiducialTarget, T: np.ndarray, 
     reflectance = np.full((camera.height, camera.width), texture.outside_level, np.float32)
     window = _texture_window(camera, texture, T)
     if window is not None:
+        warped = None if umap is not None else _warped_reflectance(camera, texture, T, MARKER_SAMPLES, window)
         reflectance[window[1]:window[3], window[0]:window[2]] = \
-            _print_reflectance(camera, texture, T, umap, MARKER_SAMPLES, window)
+            _print_reflectance(camera, texture, T, umap, MARKER_SAMPLES, window) if warped is None else warped
     image = _blur(scene['lighting'] * scene['grain'] * reflectance, options)
     corners = transform_points(T, target.points)
     visible = corners[:, 2] > 0

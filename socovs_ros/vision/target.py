@@ -190,9 +190,14 @@ def load_target_or_case(path) -> Union[DotTarget, FiducialTarget]:
     return target_from_mapping(scenario.target_points, scenario.target, where=f'{path}: target')
 
 
-def target_yaml(target: DotTarget, comment: str = '') -> str:
-    """The target as a target file (points, dot_diameters, polarity) that load_target reads back."""
-    lines = [f'# {line}' for line in comment.splitlines()] + ['points:']
+def target_yaml(target: Union[DotTarget, FiducialTarget], comment: str = '') -> str:
+    """The target as a target file (points, dot_diameters, polarity; or fiducial) that load_target reads
+    back."""
+    lines = [f'# {line}' for line in comment.splitlines()]
+    if isinstance(target, FiducialTarget):
+        return '\n'.join(lines + [f'fiducial: {{family: {target.family}, id: {int(target.id)}, '
+                                  f'size: {float(target.size)!r}}}', ''])
+    lines += ['points:']
     lines += [f'  - [{", ".join(repr(float(v)) for v in p)}]' for p in target.points]
     lines += [f'dot_diameters: [{", ".join(repr(float(d)) for d in target.dot_diameters)}]   # metres',
               f'polarity: {target.polarity}', '']

@@ -187,3 +187,22 @@ def test_the_marker_case_is_seen_at_its_start_and_goal_and_round_trips(tmp_path)
         assert np.abs(result.points_px - rendered.centres_undistorted_px).max() < 0.1
     (tmp_path / 'target.yaml').write_text(target_yaml(target, 'the demo\'s target'))
     assert load_target(tmp_path / 'target.yaml') == target
+
+
+def test_no_half_pixel_bias_over_random_poses():
+    """20 random poses up to 45 deg of tilt at 0.3 m: every corner within 0.1 px, and the mean error
+    (a convention offset would show here: cv2.aruco's CORNER_REFINE_APRILTAG is +0.43 px in u and v on
+    these renders, docs/vision.md) below 0.01 px in u and in v."""
+    rng = np.random.default_rng(0)
+    tracker, errors = FiducialTracker(TAG, CAMERA), []
+    for _ in range(20):
+        T = pose(rng.uniform(-45, 45), rng.uniform(-45, 45), rng.uniform(0, 360),
+                 (rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02)))
+        rendered = render_target(CAMERA, TAG, T)
+        tracker.reset()
+        result = tracker.process(rendered.image)
+        assert result.status == 'ok', result.reason
+        errors.append(result.points_px - rendered.centres_px)
+    errors = np.concatenate(errors)
+    assert np.abs(errors).max() < 0.1
+    assert np.all(np.abs(errors.mean(axis=0)) < 0.01)

@@ -106,8 +106,7 @@ class FiducialTracker(DotTracker):
                 if len(points) < 2:
                     return None, None
                 centre = points.mean(axis=0)
-                direction = np.linalg.svd(points - centre)[2][0]
-                normal = np.array([-direction[1], direction[0]])
+                normal = np.linalg.eigh(np.cov(points.T))[1][:, 0]     # total least squares line
                 lines.append(np.array([normal[0], normal[1], -normal @ centre]))
             homogeneous = np.array([np.cross(lines[k - 1], lines[k]) for k in range(4)])
             undistorted = homogeneous[:, :2] / homogeneous[:, 2:3]

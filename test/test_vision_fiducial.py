@@ -206,3 +206,35 @@ def test_no_half_pixel_bias_over_random_poses():
     errors = np.concatenate(errors)
     assert np.abs(errors).max() < 0.1
     assert np.all(np.abs(errors.mean(axis=0)) < 0.01)
+
+
+def test_debug_view_and_socovs_track_take_a_marker(tmp_path):
+    """The debug image circles the 4 corners; `socovs-track IMAGE --target marker.yaml` finds them."""
+    import json
+    import subprocess
+    import sys
+
+    import cv2
+
+    from socovs_ros.vision.debug_view import debug_image
+
+    rendered = render_target(CAMERA, TAG, POSES[1])
+    tracker = FiducialTracker(TAG, CAMERA)
+    result = tracker.process(rendered.image)
+    drawn = debug_image(rendered.image, result, tracker)
+    assert drawn.shape == (480, 640, 3)
+    u, v = np.round(result.image_points_px[0]).astype(int)
+    assert (drawn[v - 6:v + 7, u - 6:u + 7, 1] > drawn[v - 6:v + 7, u - 6:u + 7, 2] + 50).any()   # green
+    cv2.imwrite(str(tmp_path / 'frame.png'), rendered.image)
+    (tmp_path / 'camera.yaml').write_text(
+        'image_width: 640\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [800.0, 0, 319.5, 0, '
+        '800.0, 239.5, 0, 0, 1]}\ndistortion_model: plumb_bob\ndistortion_coefficients: {rows: 1, cols: 5, '
+        'data: [0, 0, 0, 0, 0]}\n')
+    command = [sys.executable, '-m', 'socovs_ros.tools.track_cli', tmp_path / 'frame.png', '--camera-info',
+               tmp_path / 'camera.yaml', '--target', CONFIG / 'targets' / 'apriltag_36h11_8.yaml', '--json',
+               tmp_path / 'out.json']
+    done = subprocess.run([str(a) for a in command], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    record = json.loads((tmp_path / 'out.json').read_text())
+    assert record['status'] == 'ok'
+    assert np.abs(np.array(record['points_px']) - rendered.centres_undistorted_px).max() < 0.1

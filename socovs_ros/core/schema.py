@@ -96,7 +96,8 @@ CONTROLLER = (
          'this old', (0.0, 1.0)),
     Spec('start_enabled', False, 'servo as soon as data arrives; false: wait for ~/enable', read_only=True),
     Spec('scenario', '', 'scenario file or case name (config/cases): target model and goal', read_only=True),
-    Spec('target_file', '', 'target model file, when no scenario is given', read_only=True),
+    Spec('target_file', '', 'target model file (dots or a fiducial marker), when no scenario is given',
+         read_only=True),
     Spec('desired_pose', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_target_camera* (replaces the '
          "scenario's desired pose)"),
     Spec('desired_features', ARRAY, '[u1, v1, u2, v2, ...] px: s* (default: the target seen at '
@@ -140,8 +141,8 @@ CONTROLLER = (
 #: feature_tracker
 TRACKER = (
     Spec('scenario', '', "scenario file or case name (config/cases) whose target is tracked", read_only=True),
-    Spec('target_file', '', 'target model file (points, dot diameters, polarity); replaces the scenario\'s',
-         read_only=True),
+    Spec('target_file', '', 'target model file (dots: points, diameters, polarity; or one fiducial marker: '
+         'family, id, size); replaces the scenario\'s', read_only=True),
     Spec('initial_pose_hint', ARRAY, '[x, y, z, roll, pitch, yaw_deg]: T_target_camera '
          'roughly at start-up, to order dots of identical sizes (the operator\'s initialisation); '
          'unset: none',

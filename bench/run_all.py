@@ -21,6 +21,7 @@ def main() -> int:
     out = None
     if args[:1] == ['--out']:
         out, args = args[1], args[2:]
+    load = os.getloadavg()[0]
     text = [f'# socovs_ros benchmarks\n\nMachine: {machine_description()}\n']
     print(text[0])
     failed = False
@@ -30,6 +31,10 @@ def main() -> int:
         print(report)
         text.append(report)
         failed |= not ok
+    end = os.getloadavg()[0]
+    text.append(f'Load average (1 min) at the start / the end of this run: {load:.1f} / {end:.1f} '
+                f'on {os.cpu_count()} cores (above the core count the cores were shared: absolute times and '
+                'latencies run high, the same-run ratios still compare like with like).\n')
     if out is not None:
         with open(out, 'w', encoding='utf-8') as stream:
             stream.write('\n'.join(text))

@@ -5,15 +5,19 @@ the last command it received (for 10 s), so whatever stops the arm here is the w
 controller's own zero on exit). Joint space on the A255 (a255_exp3_rot60), camera space on the
 free-flying mock (exp3_rot60), at config/mock_demo.yaml's τ = 2 s.
 """
+import math
 import os
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from geometry_msgs.msg import TwistStamped
 from std_msgs.msg import Float64MultiArray
 
+from socovs_ros.core.drive import SETTLED
 from socovs_ros.core.pose import invert_transform, theta_u
 from socovs_ros.nodes.conversions import RECORD_QOS, twist_from_msg
 from socovs_ros.tools.ros_processes import CONTROLLER
@@ -32,6 +36,11 @@ KILL_MOTION = 0.01
 #: below this (rad/s, m/s), as in the last seconds of servoing; at the start of exp3_rot60 (0.5 rad/s)
 #: no watchdog of a 30 Hz loop can keep 0.01 rad (it would have to act within 20 ms, under a period)
 KILL_SPEED = 0.05
+#: the mock's drives (config/mock_demo.yaml: a first-order loop, core.drive) come to rest this long after
+#: a zero reaches them: the exponential from 1 rad/s down to core.drive.SETTLED
+TIME_CONSTANT_S = yaml.safe_load((Path(__file__).resolve().parents[1] / 'config' / 'mock_demo.yaml')
+                                 .read_text())['mock_camera_robot']['ros__parameters']['time_constant_s']
+SETTLE_S = TIME_CONSTANT_S * math.log(1.0 / SETTLED)
 
 
 def servoing(run):
@@ -91,7 +100,7 @@ def test_kill_9_of_the_controller_leaves_the_arm_within_0_01_rad_in_joint_space(
     run = loop('a255_exp3_rot60', 'soco', mock=HOLDING_MOCK, fast=False)
     servoing(run)
     killed, last = kill_when_slow(run, 'joint')
-    run.recorder.spin(2.0)
+    run.recorder.spin(2.0 + SETTLE_S)
     stamps, q = joints(run)
     at_kill = q[stamps <= killed][-1]
     after = q[stamps > killed]
@@ -131,7 +140,7 @@ def test_a_stalled_controller_stops_the_arm_within_the_timeout_and_the_loop_reco
     os.kill(controller.pid, signal.SIGSTOP)             # a process that hangs: alive, silent
     stalled = time.time()
     try:
-        rec.spin(1.5)
+        rec.spin(1.5 + SETTLE_S)
     finally:
         os.kill(controller.pid, signal.SIGCONT)
     resumed = time.time()
@@ -147,7 +156,7 @@ def test_a_stalled_controller_stops_the_arm_within_the_timeout_and_the_loop_reco
         (last_moving - stalled, first_zero - last_moving)
     assert not any(np.any(v) for t, v in commands if t > last_moving)      # no moving command after
     stamps, q = joints(run)
-    still = q[(stamps > first_zero + DELIVERY_S) & (stamps < resumed)]
+    still = q[(stamps > first_zero + DELIVERY_S + SETTLE_S) & (stamps < resumed)]   # the drives at rest
     assert len(still) > 20 and np.array_equal(still[0], still[-1]), (len(still), last_moving - stalled)
     # SIGCONT: the controller answers fresh images again and the watchdog forwards its commands
     assert rec.spin_until(lambda: rec.state() == 'converged', 60.0), (rec.statuses[-1], run.processes.dead())

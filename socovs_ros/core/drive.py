@@ -15,6 +15,11 @@ import math
 from dataclasses import dataclass
 from typing import Sequence, Tuple
 
+#: rad/s (m/s): a velocity loop this close to its command holds it exactly (the exponential's tail would
+#: otherwise creep forever: an arm commanded zero comes to rest, as a real drive does, within
+#: τ ln(v / SETTLED) of the zero: 0.7 s from 1 rad/s at τ = 50 ms)
+SETTLED = 1e-6
+
 
 @dataclass(frozen=True)
 class Drive:
@@ -56,4 +61,5 @@ def drive_step(v: float, u: float, h: float, tau: float, a_max: float) -> Tuple[
     if tau <= 0.0:
         return u, travelled + u * h
     decay = math.exp(-h / tau)
-    return u - error * decay, travelled + u * h - error * tau * -math.expm1(-h / tau)
+    v_end = u if abs(error * decay) < SETTLED else u - error * decay
+    return v_end, travelled + u * h - error * tau * -math.expm1(-h / tau)

@@ -14,8 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from socovs_ros.core.metrics import past_bounds_px, trajectory_metrics
+from socovs_ros.nodes import conversions as c
+from socovs_ros.nodes.conversions import RECORD_QOS
 from socovs_ros.tools.loop_recorder import joint_summary, run_loop
 from test_ros_border_cases import BOUNDS_TOLERANCE_PX
 
@@ -49,8 +52,14 @@ def in_model_order(states, names) -> tuple:
 @pytest.mark.parametrize('case', ['a255_exp3_rot60', 'a255_border_rot90'])
 def test_joint_space_soco_through_ros_holds_the_joint_limits_and_the_image_bounds(case, loop):
     run = loop(case, 'soco', fast=False)
+    tracker = []     # the tracker's statuses other than ok: why a loop went lost, if it does
+
+    def not_ok(m):
+        if m.message != 'ok':
+            tracker.append((m.message, c.diagnostic_values(m).get('reason', '')))
+    run.recorder.node.create_subscription(DiagnosticStatus, 'feature_tracker/status', not_ok, RECORD_QOS)
     status, reason, servo_s = run_loop(run.recorder, run.processes, SERVO_TIMEOUT_S)
-    assert status == 'converged', reason
+    assert status == 'converged', (reason, run.processes.dead(), tracker[-3:])
     run.recorder.spin(0.2)
     scenario, recorder = run.scenario, run.recorder
     trajectory = run.trajectory()

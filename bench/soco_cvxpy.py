@@ -56,8 +56,9 @@ def program_cvxpy(structure, tick):
     """(status 'ok' / 'infeasible', x over σ, ρ or None, objective) of core.cone_program's program for a
     Structure and Tick, written from the equations (no substitution tricks, no QR, no caps), over σ.
 
-    With `robust`: ‖E/σ + J x‖ + w t_r ≤ λ (+ ρ), ‖R y_e‖ ≤ t_r, y_e ≥ |d|, y ≥ |D/σ + d| and
-    L (D/σ + d) ± R y inside the noise-tightened, relaxed bounds. The test of the builder compares them.
+    With `robust` (R, G_R and D on x's coordinates, P = L T the pixel map of x): ‖E/σ + J x‖ + t_r ≤ λ
+    (+ ρ), ‖[G_R; w R] y_e‖ ≤ t_r, y_e ≥ Δt |x|, y ≥ |D/σ + Δt x| and P (D/σ + Δt x) ± R y inside the
+    noise-tightened, relaxed bounds. The test of the builder compares them.
     """
     s, t = structure, tick
     m, sigma, dt = s.m, t.sigma, t.dt
@@ -69,23 +70,27 @@ def program_cvxpy(structure, tick):
     ahead = cp.hstack([t.e_c / sigma + t.G @ d, t.w * (t.e_s / sigma + t.L @ d)])
     constraints = [cp.norm(line_projector(t.e_c) @ (t.G @ d)) <= tau_c,                   # (3.20)
                    cp.norm(line_projector(t.e_s) @ (t.L @ d)) <= tau_s]                   # (3.21)
+    P = t.L @ T
     if s.robust:
-        y, t_r = cp.Variable(6), cp.Variable()
-        y_e = cp.Variable(6) if s.delayed else y
-        delta = t.D / sigma + d
-        constraints += [cp.norm(ahead) + t.w * t_r <= rate, cp.norm(t.R @ y_e) <= t_r,   # (3.17) robust
-                        y >= delta, y >= -delta, y_e >= d, y_e >= -d]
+        y, t_r = cp.Variable(m), cp.Variable()
+        y_e = cp.Variable(m) if s.delayed else y
+        delta, step = t.D / sigma + dt * x, dt * x
+        GR = np.zeros((6, m)) if t.GR is None else t.GR
+        constraints += [cp.norm(ahead) + t_r <= rate,                                     # (3.17) robust
+                        cp.norm(np.vstack((GR, t.w * t.R)) @ y_e) <= t_r,
+                        y >= delta, y >= -delta, y_e >= step, y_e >= -step]
     else:
         constraints.append(cp.norm(ahead) <= rate)                                        # (3.17)
-        delta = d
+        delta = x * dt
     if s.image_bounds is not None:                                                        # (3.22)
         s_lo, s_hi = s.image_limits()
-        hi, lo = s_hi - t.noise_px - t.s, t.s - t.noise_px - s_lo
-        shift = t.L @ t.D / sigma if s.robust else 0.0
+        nu = np.broadcast_to(t.noise_px, (2, len(t.s)))                                   # (upper, lower)
+        hi, lo = s_hi - nu[0] - t.s, t.s - nu[1] - s_lo
+        shift = P @ t.D / sigma if s.robust else 0.0
         worst = t.R @ y if s.robust else 0.0
         # a coordinate already outside in the worst case may not move further out
-        constraints += [t.L @ delta + worst <= np.maximum(hi / sigma, shift),
-                        -(t.L @ delta) + worst <= np.maximum(lo / sigma, -shift)]
+        constraints += [P @ delta + worst <= np.maximum(hi / sigma, shift),
+                        -(P @ delta) + worst <= np.maximum(lo / sigma, -shift)]
     rows = list(s.twist_rows)
     if rows:                                                                              # (3.23)
         nt = len(rows)

@@ -43,7 +43,10 @@ RUNS += [('case2_rot90_border', [*MODEL, 'noise_px=1.0']),
          ('case4_rot180_border', [*MODEL, *LATENCY, 'latency_s=0.1']),
          ('case3_rot180', [*limited(0.02, 0.1), 'controller.lambda=0.9']),
          ('a255_exp3_rot60', [*limited(0.01, 0.05), 'controller.lambda=0.95']),
-         ('a255_border_rot90', ['controller.lambda=0.9'])]
+         ('a255_border_rot90', ['controller.lambda=0.9']),
+         ('a255_border_rot90', [*MODEL, 'controller.uncertainty_hand_eye_deg=1.0',
+                                'controller.uncertainty_hand_eye_m=0.005',
+                                'controller.uncertainty_joint_rad=0.002'])]
 MAX_STEPS = 250
 #: recorded ticks checked per variant (structure kind, reduced, status), evenly spaced over the runs
 PER_VARIANT = 25
@@ -58,6 +61,7 @@ def ticks():
 
     def recording(self, tick):
         copy = Tick(*(_copy(getattr(tick, name)) for name in FIELDS[:-1]), reduced=tick.reduced,
+                    GR=_copy(tick.GR),
                     tighten=None if tick.tighten is None else tuple(map(_copy, tick.tighten)))
         try:
             result = solve(self, tick)
@@ -96,7 +100,7 @@ def test_the_runs_exercise_every_variant(ticks):
             ('joint', 'nominal', '', '', '', 'ok'), ('joint', 'nominal', 'boxed', '', '', 'ok'),
             ('joint', 'rate', 'boxed', '', 'reduced', 'ok'), ('camera', 'robust', '', '', '', 'ok'),
             ('camera', 'robust', '', 'delayed', '', 'ok'),
-            ('camera', 'robust', 'boxed', '', 'reduced', 'ok')]:
+            ('camera', 'robust', 'boxed', '', 'reduced', 'ok'), ('joint', 'robust', 'boxed', '', '', 'ok')]:
         assert wanted in variants, (wanted, sorted(variants))
 
 
@@ -108,7 +112,7 @@ def expected_rows(program, tick, z):
     d = t.dt * (T @ x)
     part = {name: z[c[name]] for name in ('tau_c', 'tau_s', 'rho', 'y', 't_r', 'y_e') if name in c}
     rho = part['rho'][0] if 'rho' in part and t.reduced else 0.0
-    t_r = t.w * part['t_r'][0] if s.robust else 0.0
+    t_r = part['t_r'][0] if s.robust else 0.0
     E = np.concatenate((t.e_c, t.w * t.e_s)) / sigma
     lines = [np.eye(len(u)) if degenerate else line_projector(u)
              for u, degenerate in ((t.e_c, t.degenerate[0]), (t.e_s, t.degenerate[1]))]
@@ -117,20 +121,23 @@ def expected_rows(program, tick, z):
            'pose_line': (part['tau_c'][0], np.linalg.norm(lines[0] @ t.G @ d)),
            'image_line': (part['tau_s'][0], np.linalg.norm(lines[1] @ t.L @ d))}
     worst = 0.0
+    P = t.L @ T                                   # the pixel map of x
     if s.robust:
-        delta = t.D / sigma + d
-        out['interaction_error'] = (part['t_r'][0], np.linalg.norm(t.R @ part['y_e']))
+        delta, step = t.D / sigma + t.dt * x, t.dt * x
+        GR = np.zeros((6, s.m)) if t.GR is None else t.GR
+        out['interaction_error'] = (part['t_r'][0], np.linalg.norm(np.vstack((GR, t.w * t.R)) @ part['y_e']))
         out['displacement'] = np.concatenate((part['y'] - delta, part['y'] + delta))
         if s.delayed:
-            out['error_displacement'] = np.concatenate((part['y_e'] - d, part['y_e'] + d))
+            out['error_displacement'] = np.concatenate((part['y_e'] - step, part['y_e'] + step))
         worst = t.R @ part['y']
     if s.image_bounds is not None:
         s_lo, s_hi = s.image_limits()
-        shift = t.L @ t.D if s.robust else 0.0
-        cap = VISIBILITY_CAP / t.w + ((np.abs(t.L) + t.R) @ np.abs(t.D) / sigma if s.robust else 0.0)
+        shift = P @ t.D if s.robust else 0.0
+        cap = VISIBILITY_CAP / t.w + ((np.abs(P) + t.R) @ np.abs(t.D) / sigma if s.robust else 0.0)
         theta = (0.0, 0.0) if t.tighten is None else (t.tighten[0] / sigma, t.tighten[1] / sigma)
-        hi = np.minimum(np.maximum((s_hi - t.noise_px - t.s - shift) / sigma, 0.0) - theta[0], cap)
-        lo = np.minimum(np.maximum((t.s - t.noise_px - s_lo + shift) / sigma, 0.0) - theta[1], cap)
+        nu = np.broadcast_to(t.noise_px, (2, len(t.s)))
+        hi = np.minimum(np.maximum((s_hi - nu[0] - t.s - shift) / sigma, 0.0) - theta[0], cap)
+        lo = np.minimum(np.maximum((t.s - nu[1] - s_lo + shift) / sigma, 0.0) - theta[1], cap)
         out['visibility'] = np.concatenate((hi - t.L @ d - worst, lo + t.L @ d - worst))
     if s.twist_rows:
         v, nt = (T @ x)[list(s.twist_rows)], len(s.twist_rows)

@@ -72,8 +72,12 @@ def test_the_scenario_sets_the_uncertainty_and_names_a_bad_key(tmp_path):
         load_scenario(case, ['controller.uncertainty_depth_rel=1.0'])
     with pytest.raises(ConfigError, match=r'controller.uncertainty_noise_px: must lie in \[0, 20\]'):
         load_scenario(case, ['controller.uncertainty_noise_px=-1'])
-    with pytest.raises(ConfigError, match='robust SOCO plans the camera twist only'):
-        load_scenario('config/cases/a255_exp3_rot60.yaml', ['controller.uncertainty_noise_px=1'])
+    arm = load_scenario('config/cases/a255_exp3_rot60.yaml',
+                        ['controller.uncertainty_noise_px=1', 'controller.uncertainty_joint_rad=0.001'])
+    assert arm.controller.space == 'joint' and arm.controller.uncertainty.joint_rad == 0.001
+    with pytest.raises(ConfigError, match='controller.uncertainty.joint_rad: bounds the joint-space'):
+        load_scenario('config/cases/a255_exp3_rot60.yaml', ['controller.space=camera',
+                                                            'controller.uncertainty_joint_rad=0.001'])
 
 
 def test_the_interval_hull_contains_every_true_interaction_matrix():

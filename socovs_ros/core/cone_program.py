@@ -16,10 +16,13 @@ u ≈ 0). The variants, fixed per program by a `Structure`:
 - camera space: x the free twist axes, T = I[:, free]; joint space: x = q̇, T = J(q) of the tick;
 - `rate` (the fastest feasible decrease): a variable ρ with 0 ≤ ρ ≤ 1 - λ (`rate_bound`); on a
   `reduced` tick λ + ρ replaces λ in (3.17) and the objective is ρ + ε(α τ_c + τ_s);
-- `robust` (core.robust_soco): L is the centre L̂ of an interval hull L̂ ± R and D the displacement
-  of the commands still pending. (3.17) gets + w t_r with ‖R y_e‖ ≤ t_r (`interaction_error`) and
-  y_e ≥ |d| (`error_displacement`, only when `delayed`; else y_e is y); (3.22) gets + R y with
-  y ≥ |D + d| (`displacement`) and its bounds shrink by the pixel noise; the displacement is D + d.
+- `robust` (core.robust_soco): L is the centre L̂ of an interval hull, R (2n x m) the pixel radius of the
+  map from the command x to the true pixel motion, G_R (6 x m) that of the pose's, and D (m) the
+  displacement of the commands still pending, in x's coordinates (Δt x is this command's). (3.17) gets
+  + t_r with ‖[G_R; w R] y_e‖ ≤ t_r (`interaction_error`) and y_e ≥ Δt |x| (`error_displacement`, only
+  when `delayed`; else y_e is y); (3.22) gets + R y with y ≥ |D + Δt x| (`displacement`) and its
+  bounds shrink by ν, the pixel noise plus, per coordinate and side, what a shorter latency leaves
+  pending; the displacement is D + d.
 
 Every right-hand side is over σ = ‖[e_c; w e_s]‖ (the program is homogeneous; the caller multiplies
 x back by σ), and the σ-scaled bounds are capped where (3.17) already implies them (core.soco's
@@ -130,22 +133,25 @@ def image_limits(bounds: tuple, n_points: int):
 
 class Tick:
     """One tick's data. e_c (6,), e_s (2n,) px, G = G_c (6x6), L (2n x 6) px (robust: L̂), s (2n,) px,
-    σ, degenerate = (‖e_c‖ ≈ 0, ‖e_s‖ ≈ 0), Δt, λ, w, α; T (6 x m, joint space); robust: R (2n x 6),
-    D (6,), noise_px; joint space: x_bounds = [upper; -lower] of q̇ and x_cap their cap over σ;
+    σ, degenerate = (‖e_c‖ ≈ 0, ‖e_s‖ ≈ 0), Δt, λ, w, α; T (6 x m, joint space); robust: R (2n x m),
+    GR (6 x m, None: 0), D (m,) in x's coordinates, noise_px (a number or (2, 2n): upper, lower); joint space:
+    x_bounds = [upper; -lower] of q̇ and x_cap their cap over σ;
     twist_bounds = [hi; -lo] of the twist_rows; reduced: ρ enters (3.17) (a `rate` program); tighten:
     None or (hi, lo) px (2n,) each, how much further inside (3.22) must end (core.visibility). The program
-    adds C = [e_c  G Δt T], S = [e_s  L Δt T] (Fortran) with their blocks GH = G Δt T, LH = L Δt T, and
-    H = Δt T; the visibility rows count in `relaxed` the robust (3.22) bounds violated in the worst case."""
+    adds C = [e_c  G Δt T], S = [e_s  L Δt T] (Fortran) with their blocks GH = G Δt T, LH = L Δt T; the
+    visibility rows count in `relaxed` the robust (3.22) bounds violated in the worst case."""
 
     __slots__ = ('e_c', 'e_s', 'G', 'L', 's', 'sigma', 'degenerate', 'dt', 'lam', 'w', 'alpha', 'T', 'R',
-                 'D', 'noise_px', 'x_bounds', 'x_cap', 'twist_bounds', 'reduced', 'C', 'S', 'GH', 'LH', 'H',
-                 'relaxed', 'tighten')
+                 'D', 'noise_px', 'x_bounds', 'x_cap', 'twist_bounds', 'reduced', 'C', 'S', 'GH', 'LH',
+                 'relaxed', 'tighten', 'GR')
 
     def __init__(self, e_c, e_s, G, L, s, sigma, degenerate, dt, lam, w, alpha, T=None, R=None, D=None,
-                 noise_px=0.0, x_bounds=None, x_cap=None, twist_bounds=None, reduced=False, tighten=None):
+                 noise_px=0.0, x_bounds=None, x_cap=None, twist_bounds=None, reduced=False, tighten=None,
+                 GR=None):
         self.e_c, self.e_s, self.G, self.L, self.s, self.sigma = e_c, e_s, G, L, s, sigma
         self.degenerate, self.dt, self.lam, self.w, self.alpha, self.T = degenerate, dt, lam, w, alpha, T
         self.R, self.D, self.noise_px, self.x_bounds, self.x_cap = R, D, noise_px, x_bounds, x_cap
+        self.GR = GR
         self.twist_bounds, self.reduced, self.relaxed, self.tighten = twist_bounds, reduced, 0, tighten
 
 
@@ -185,11 +191,11 @@ class Rows:
 
 
 def layout(s: Structure) -> dict:
-    """The variables' column slices: x, τ_c, τ_s [, ρ] [, y (6), t_r [, y_e (6)]] (y_e is y undelayed),
+    """The variables' column slices: x, τ_c, τ_s [, ρ] [, y (m), t_r [, y_e (m)]] (y_e is y undelayed),
     and the Work buffers of the tick's matrices C = [e_c  G Δt T], S = [e_s  L Δt T] (see Tick)."""
     widths = [('x', s.m), ('tau_c', 1), ('tau_s', 1)] + [('rho', 1)] * s.rate
     if s.robust:
-        widths += [('y', 6), ('t_r', 1)] + [('y_e', 6)] * s.delayed
+        widths += [('y', s.m), ('t_r', 1)] + [('y_e', s.m)] * s.delayed
     start, out = 0, {}
     for name, width in widths:
         out[name] = slice(start, start + width)
@@ -211,7 +217,7 @@ def _triu(rows: int, cols: int, k: int = 0) -> np.ndarray:
 
 
 def error_reduction(s: Structure, c: dict) -> Rows:
-    """(3.17)-(3.19): ‖[e_c + G d; w (e_s + L d)]‖ (+ w t_r robust) ≤ (λ [+ ρ]) σ, i.e. ‖R1 [1/σ; x]‖ with
+    """(3.17)-(3.19): ‖[e_c + G d; w (e_s + L d)]‖ (+ t_r robust) ≤ (λ [+ ρ]) σ, i.e. ‖R1 [1/σ; x]‖ with
     [E  J] = Q1 R1, E = [e_c; w e_s], J = [G; w L] Δt T."""
     k2, m = 2 * s.n_points, s.m
     r1 = min(m + 1, 6 + k2)
@@ -228,7 +234,7 @@ def error_reduction(s: Structure, c: dict) -> Rows:
         if s.rate:
             A[0, c['rho']] = -1.0 if t.reduced else 0.0
         if s.robust:
-            A[0, c['t_r']] = t.w
+            A[0, c['t_r']] = 1.0
     return Rows('error_reduction', SOC, 1 + r1, terms, fill)
 
 
@@ -279,45 +285,49 @@ def image_line(s: Structure, c: dict) -> Rows:
 
 
 def interaction_error(s: Structure, c: dict) -> Optional[Rows]:
-    """(3.17) robust: ‖R y_e‖ ≤ t_r, the worst error of L̂ d over the hull (‖(L - L̂) d‖ ≤ ‖R |d|‖)."""
+    """(3.17) robust: ‖[G_R; w R] y_e‖ ≤ t_r, the worst error of [G d; w L̂ d] over the hull."""
     if not s.robust:
         return None
-    r4 = min(2 * s.n_points, 6)
-    work = Work(2 * s.n_points, 6)
+    k = 6 + 2 * s.n_points
+    r4 = min(k, s.m)
+    work = Work(k, s.m)
 
     def fill(A, b, t):
-        work.array[...] = t.R
-        dgeqrf(work.array, overwrite_a=True)
+        W = work.array
+        if t.GR is None:
+            W[:6] = 0.0
+        else:
+            W[:6] = t.GR
+        np.multiply(t.R, t.w, out=W[6:])
+        dgeqrf(W, overwrite_a=True)
     return Rows('interaction_error', SOC, 1 + r4,
-                [Term('t_r', 0, _one()), Term('y_e', 1, _triu(r4, 6), (work, 0, 0))], fill,
+                [Term('t_r', 0, _one()), Term('y_e', 1, _triu(r4, s.m), (work, 0, 0))], fill,
                 _epigraph(c['t_r']))
 
 
 def _abs_bound(name: str, s: Structure, c: dict, bound: str, pending: bool) -> Rows:
-    """±(D/σ + d) ≤ y (pending) or ±d ≤ y_e: the 12 rows of an ℓ1 bound on the displacement."""
-    x, y, eye = c['x'], c[bound], np.eye(6, dtype=bool)
-    pattern = s.t_pattern()
-    terms = [Term('x', 0, pattern), Term('x', 6, pattern), Term(bound, 0, eye), Term(bound, 6, eye)]
+    """±(D/σ + Δt x) ≤ y (pending) or ±Δt x ≤ y_e: the 2m rows of an ℓ1 bound on the displacement."""
+    m, x, y, eye = s.m, c['x'], c[bound], np.eye(s.m, dtype=bool)
+    terms = [Term('x', 0, eye), Term('x', m, eye), Term(bound, 0, eye), Term(bound, m, eye)]
 
     def fill(A, b, t):
-        A[:6, x] = t.H
-        np.negative(t.H, out=A[6:, x])
+        A[:m, x], A[m:, x] = t.dt * np.eye(m), -t.dt * np.eye(m)
         if pending:
-            np.multiply(t.D, -1.0 / t.sigma, out=b[:6])
-            np.negative(b[:6], out=b[6:])
+            np.multiply(t.D, -1.0 / t.sigma, out=b[:m])
+            np.negative(b[:m], out=b[m:])
 
     def constant(A):
-        A[:6, y] = A[6:, y] = -np.eye(6)
-    return Rows(name, NONNEGATIVE, 12, terms, fill, constant)
+        A[:m, y] = A[m:, y] = -np.eye(m)
+    return Rows(name, NONNEGATIVE, 2 * m, terms, fill, constant)
 
 
 def displacement(s: Structure, c: dict) -> Optional[Rows]:
-    """(3.22) robust: y ≥ |D/σ + d|, so that L_true (D + d) ≤ L̂ (D + d) + R y row by row."""
+    """(3.22) robust: y ≥ |D/σ + Δt x|, so that the true pixel motion is within L̂ (D + d) ± R y."""
     return _abs_bound('displacement', s, c, 'y', True) if s.robust else None
 
 
 def error_displacement(s: Structure, c: dict) -> Optional[Rows]:
-    """(3.17) robust with latency: y_e ≥ |d| (this command's displacement only)."""
+    """(3.17) robust with latency: y_e ≥ Δt |x| (this command's displacement only)."""
     return _abs_bound('error_displacement', s, c, 'y_e', False) if s.robust and s.delayed else None
 
 
@@ -342,10 +352,10 @@ def visibility(s: Structure, c: dict) -> Optional[Rows]:
         cap = VISIBILITY_CAP / t.w
         if s.robust:
             A[:k2, c['y']] = A[k2:, c['y']] = t.R
-            LD = t.L @ t.D
+            LD = t.LH @ t.D / t.dt
             hi -= LD
             lo += LD
-            cap = np.tile(cap + (np.abs(t.L) + t.R) @ np.abs(t.D) / t.sigma, 2)
+            cap = np.tile(cap + (np.abs(t.LH) / t.dt + t.R) @ np.abs(t.D) / t.sigma, 2)
         np.multiply(b, 1.0 / t.sigma, out=b)
         t.relaxed = int(np.count_nonzero(b < 0.0)) if s.robust else 0
         np.maximum(b, 0.0, out=b)
@@ -357,10 +367,14 @@ def visibility(s: Structure, c: dict) -> Optional[Rows]:
 
 
 def image_slack(s_lo, s_hi, s, noise_px: float, hi=None, lo=None):
-    """(s_hi - ν - s, s - ν - s_lo): the room each measured coordinate has in (3.22), ν px of noise off
-    (robust; 0 nominal), for the program's rows and core.robust_soco's exact check alike."""
+    """(s_hi - ν - s, s - ν - s_lo): the room each measured coordinate has in (3.22), ν px off (robust: a
+    number, or (2, 2n) for the upper and lower bounds; 0 nominal), for the program's rows and
+    core.robust_soco's check alike."""
     hi, lo = np.subtract(s_hi, s, out=hi), np.subtract(s, s_lo, out=lo)
-    if noise_px:
+    if np.ndim(noise_px):
+        hi -= noise_px[0]
+        lo -= noise_px[1]
+    elif noise_px:
         hi -= noise_px
         lo -= noise_px
     return hi, lo
@@ -477,7 +491,6 @@ class ConeProgram:
         self.data = np.empty(len(self.index))
         self.C, self.S = c['C'].array, c['S'].array
         self.GH, self.LH = self.C[:, 1:], self.S[:, 1:]
-        self._selection = None if s.free is None else np.eye(6)[:, list(s.free)]
         self.P = sparse.csc_matrix((n_cols, n_cols))
         self.settings = clarabel_settings()
         self.solver, self.solution, self.fresh_solves = None, None, 0
@@ -523,8 +536,6 @@ class ConeProgram:
             np.multiply(t.G[:, s.free], t.dt, out=self.GH)
             np.multiply(t.L[:, s.free], t.dt, out=self.LH)
         t.C, t.S, t.GH, t.LH = self.C, self.S, self.GH, self.LH
-        if s.robust:
-            t.H = (self._selection if t.T is None else t.T) * t.dt
         for fill, A, b in self.fills:
             fill(A, b, t)
         if (t.alpha, t.reduced) != self._objective:    # q changes with α and the phase only

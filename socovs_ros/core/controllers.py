@@ -224,14 +224,18 @@ class VisualServoController:
         return np.zeros(self.robot.n) if previous is None or previous.shape != (self.robot.n,) else previous
 
     def _drift(self):
-        """joint_drift plus a lagging drive's motion still to come: δ times the largest of the last
-        commands towards each limit (module docstring)."""
-        lag = self.config.drive_lag_s
-        if lag <= 0.0 or not self._sent:
+        """joint_drift plus a lagging drive's motion still to come (δ times the largest of the last
+        commands towards each limit, module docstring) and the error of the measured joints
+        (config.uncertainty.joint_rad) either way."""
+        lag, error = self.config.drive_lag_s, self._joint_error
+        if (lag <= 0.0 or not self._sent) and not error:
             return self.joint_drift
-        sent = np.array(self._sent)
         low, high = (np.zeros(self.robot.n),) * 2 if self.joint_drift is None else self.joint_drift
-        return low + lag * np.minimum(sent.min(axis=0), 0.0), high + lag * np.maximum(sent.max(axis=0), 0.0)
+        if lag > 0.0 and self._sent:
+            sent = np.array(self._sent)
+            low = low + lag * np.minimum(sent.min(axis=0), 0.0)
+            high = high + lag * np.maximum(sent.max(axis=0), 0.0)
+        return low - error, high + error
 
     def _check_space(self, config: ControllerConfig) -> ControllerConfig:
         if config.space == 'joint' and self.robot is None:
@@ -253,6 +257,7 @@ class VisualServoController:
         accel = acceleration_vector(config.joint_accelerations, self.robot.joint_names) \
             if self._joint_space else []
         self._acceleration = accel if any(map(math.isfinite, accel)) else None
+        self._joint_error = config.uncertainty.joint_rad if config.uncertainty is not None else 0.0
 
     def _limit(self, twist: list) -> np.ndarray:
         """The twist (6 floats) inside this tick's velocity box, masked axes exactly 0 (`limit_twist`)."""

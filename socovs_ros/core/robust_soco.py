@@ -54,9 +54,10 @@ from socovs_ros.core.cone_program import ConeProgram, Structure, Tick, image_sla
 from socovs_ros.core.controllers import ControlFailure
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import se3_exp
-from socovs_ros.core.soco import SocoController
-from socovs_ros.core.uncertainty import Uncertainty, delay_pieces, interaction_bounds
-from socovs_ros.core.visibility import scaled_rate
+from socovs_ros.core.soco import JOINT_RATE_EPSILON, SocoController
+from socovs_ros.core.uncertainty import (Uncertainty, command_radius, delay_pieces, interaction_bounds,
+                                         jacobian_radius, part_radius, pending_range, twist_map_radius)
+from socovs_ros.core.visibility import joint_reach, scaled_rate
 
 #: weight of α τ_c + τ_s against ρ in the reduced-rate phase. Smaller weights find a rate closer to the
 #: fastest, but at the noise floor the motion is then fixed by the constraints, not by (3.16), and it
@@ -75,16 +76,17 @@ HISTORY = 64
 
 
 def admits(structure: Structure, twist, delta, tick: Tick) -> bool:
-    """Whether a twist and the displacement δ = D + d it ends at meet the robust (3.22) and (3.23)
-    exactly as the program states them, unscaled (no coordinate may be outside in the worst case;
-    the velocity box is the tick's twist_bounds = [hi; -lo] of the structure's twist_rows)."""
+    """Whether a twist and the displacement δ = D + d it ends at (camera space, on the free axes) meet the
+    robust (3.22) and (3.23) exactly as the program states them, unscaled (no coordinate may be outside
+    in the worst case; the velocity box is the tick's twist_bounds = [hi; -lo] of the structure's
+    twist_rows)."""
     if structure.image_bounds is not None:
         slack_hi, slack_lo = image_slack(*structure.image_limits(), tick.s, tick.noise_px)
         if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
             return False
         if tick.tighten is not None:
             slack_hi, slack_lo = slack_hi - tick.tighten[0], slack_lo - tick.tighten[1]
-        moved, worst = tick.L @ delta, tick.R @ np.abs(delta)
+        moved, worst = tick.L[:, list(structure.free)] @ delta, tick.R @ np.abs(delta)
         if np.any(moved + worst > slack_hi) or np.any(worst - moved > slack_lo):
             return False
     if not structure.twist_rows:
@@ -133,6 +135,7 @@ class RobustSocoController(SocoController):
         super().reset()
         self._history = []
         self._rated = None                # joint space: the boxed program with λ + ρ
+        self._robust_joint = None         # joint space: the robust boxed program
         self._robust_bound = False        # the last robust solution had a (3.22)/(3.23) row active
         self._nominal_wait = 0            # ticks before the nominal direction is tried again
 
@@ -140,13 +143,16 @@ class RobustSocoController(SocoController):
         super()._apply_config()
         self._uncertainty = self.config.uncertainty or Uncertainty()
         self._latency = self._uncertainty.latency_s
+        if self._joint_space and self._uncertainty.joint_rad and joint_reach(self.robot) is None:
+            raise ConfigError('uncertainty.joint_rad: bounds the Jacobian of a revolute chain only; '
+                              f'{self.robot.name} has a prismatic joint')
         structure = self._structure
         if structure != getattr(self, '_robust_structure', None):
             self._robust_structure, self._robust, self._rated = structure, None, None
-            self._robust_bound = False
+            self._robust_joint, self._robust_bound = None, False
 
     def set_latency(self, latency_s: float, joint_drift=None) -> None:
-        """The latency (s) of the next ticks' commands, instead of config.uncertainty.latency_s."""
+        """The latency bound (s) of the next ticks' commands, instead of config.uncertainty.latency_s."""
         if isinstance(latency_s, bool) or not isinstance(latency_s, (int, float)) \
                 or not (0.0 <= latency_s < HISTORY * self.config.dt):
             raise ConfigError(f'latency_s: must be a number in [0, {HISTORY} dt), got {latency_s!r}')
@@ -155,20 +161,25 @@ class RobustSocoController(SocoController):
 
     def record_stop(self) -> None:
         """This tick the robot was commanded zero instead (a supervisor stopped it): the prediction of
-        the pending motion counts a zero command, not the last twist this controller returned."""
+        the pending motion counts a zero command, not the last one this controller returned."""
         super().record_stop()
-        self._history.append(np.zeros(6))
+        self._history.append(np.zeros(self._width()))
         del self._history[:-HISTORY]
 
+    def _width(self) -> int:
+        """The length of a remembered command: the twist (camera space) or q̇ (joint space)."""
+        return self.robot.n if self._joint_space else 6
+
     def pending_displacement(self) -> np.ndarray:
-        """D: ∫ twist dt of the commands already issued that act during the next latency_s (6,)."""
-        D = np.zeros(6)
-        for twist, seconds in self._pending_pieces():
-            D += seconds * twist
+        """D: ∫ command dt of the commands already issued that act during the next latency_s (the twist's
+        (6,) in camera space, q̇'s (n,) in joint space)."""
+        D = np.zeros(self._width())
+        for command, seconds in self._pending_pieces():
+            D += seconds * command
         return D
 
     def _pending_pieces(self):
-        """(twist, seconds) of the commands already issued that act during the next latency_s, in order."""
+        """(command, seconds) of the commands already issued that act during the next latency_s, in order."""
         k = len(self._history)
         pieces = delay_pieces(k, self._latency, self.config.dt, 0.0, self._latency)
         return [(self._history[j], seconds) for j, seconds in pieces if 0 <= j < k]
@@ -186,18 +197,67 @@ class RobustSocoController(SocoController):
             T = T @ se3_exp(twist * seconds)
         return T
 
+    def _pending_joints(self):
+        """Joint space: the joints' pending displacement D (the window starts at q + D); None without
+        latency."""
+        return self.pending_displacement() if self._latency > 0.0 else None
+
     def _worst_case(self):
-        """noise_px + R |D + v t|: the model error the robust (3.22) covers, along the motion (None when
-        this tick is nominal; R is the hull of this tick's first solve)."""
+        """ν + R |D + x t|: the model error the robust (3.22) covers along the motion of a command (x its
+        free twist axes, or q̇; None: the pending motion's alone), ν the noise (None when this tick is
+        nominal; R is the radius of this tick's first solve)."""
         if self._hull is None:
             return None
-        R, D, noise = self._hull
-        return lambda twist, times: noise + np.abs(D[None, :] + times[:, None] * twist[None, :]) @ R.T
+        R, D, noise, _ = self._hull
+        free = None if self._joint_space else self._free
+
+        def worst(command, times):
+            if command is None:
+                return noise + np.broadcast_to(np.abs(D) @ R.T, (len(times), R.shape[0]))
+            x = np.asarray(command, dtype=float)
+            x = x if free is None else x[free]
+            return noise + np.abs(D[None, :] + times[:, None] * x[None, :]) @ R.T
+        return worst
+
+    def _bounds_spread(self):
+        """(hi, lo) px: how much further inside (3.22) a latency shorter than the bound may need (None)."""
+        return None if self._hull is None else self._hull[3]
+
+    def _model_terms(self, features, depths, G, T, B=None):
+        """(L̂, R, G_R, D, ν) of this tick's robust rows for the command map T (6 x m: the free axes, or J):
+        the hull of the true L, the pixel and pose radii of the map from the command to the true motion
+        (core.uncertainty), the pending displacement at the latency bound in the command's coordinates,
+        and ν: the noise, or (2, 2n) for (3.22)'s upper and lower bounds with what any shorter latency
+        leaves pending added (`latency_spread`)."""
+        u = self._uncertainty
+        L, R_L = interaction_bounds(self.camera, features, depths, u)
+        K_r = twist_map_radius(T, B, u)
+        R = command_radius(L, R_L, T, K_r)
+        GR = part_radius(G, K_r) if K_r.any() else None
+        D, spread = self._latency_spread(L @ T, R)
+        noise = u.noise_px if spread is None else u.noise_px + spread
+        if self._hull is None:
+            self._hull = (R, D, u.noise_px, spread)
+        return L, R, GR, D, noise
+
+    def _latency_spread(self, P: np.ndarray, R: np.ndarray):
+        """(D, spread): the pending displacement at the latency bound in the command's coordinates, and
+        (2, 2n) px, over every latency ℓ from 0 up to the bound, the most P (D(ℓ) - D) + R |D(ℓ) - D| passes
+        D's prediction up and down (first order, exact on D(ℓ)'s path; None when it never differs)."""
+        D, deviations = pending_range(self._history, self._latency, self.config.dt, self._width())
+        if not self._joint_space:
+            D, deviations = D[self._free], deviations[:, self._free]
+        if not deviations.any():
+            return D, None
+        moved, worst = deviations @ P.T, np.abs(deviations) @ R.T
+        return D, np.vstack((np.maximum((moved + worst).max(axis=0), 0.0),
+                             np.maximum((worst - moved).max(axis=0), 0.0)))
 
     def compute(self, m):
         self._rate = self._relaxed = self._hull = None
         out = super().compute(m)
-        self._history.append(np.asarray(out.twist, dtype=float).copy())
+        command = out.joint_velocities if self._joint_space else out.twist
+        self._history.append(np.asarray(command, dtype=float).copy())
         del self._history[:-HISTORY]
         if out.status == 'ok' and self._rate is not None:
             self._rate = scaled_rate(self._rate, self._kappa)
@@ -213,9 +273,10 @@ class RobustSocoController(SocoController):
         return out
 
     def _solve_tick(self, features, depths, e_c, e_s, G, L, s, sigma, degenerate):
-        config, u = self.config, self._uncertainty
+        config = self.config
         lam = config.error_reduction_rate
-        robust = not u.model_free or self._latency > 0.0
+        robust = not self._nominal_model()
+        selection = np.eye(6)[:, self._free]
         if not robust:
             try:
                 twist, iterations = super()._solve_tick(features, depths, e_c, e_s, G, L, s, sigma,
@@ -225,9 +286,9 @@ class RobustSocoController(SocoController):
             except ControlFailure as exc:
                 if exc.status != 'infeasible':
                     raise
-            R = np.zeros_like(L)
+            R, GR, D, noise = np.zeros((L.shape[0], len(self._free))), None, np.zeros(len(self._free)), 0.0
         else:
-            L_nominal, (L, R) = L, interaction_bounds(self.camera, features, depths, u)
+            L_nominal, (L, R, GR, D, noise) = L, self._model_terms(features, depths, G, selection)
         delayed = self._latency > 0.0
         if self._robust is None or self._robust.structure.delayed != delayed:
             structure = Structure(len(features), len(self._free), tuple(self._free.tolist()),
@@ -235,10 +296,7 @@ class RobustSocoController(SocoController):
                                   delayed=delayed, rate_epsilon=REDUCED_RATE_EPSILON)
             self._robust = ConeProgram(structure, 'robust SOCO')
         tick = Tick(e_c, e_s, G, L, s, sigma, degenerate, config.dt, lam, self._weight, self.alpha, R=R,
-                    D=self.pending_displacement(), noise_px=u.noise_px, twist_bounds=self._camera_bounds,
-                    tighten=self._tighten)
-        if robust and self._hull is None:
-            self._hull = (R, tick.D, u.noise_px)
+                    D=D, noise_px=noise, twist_bounds=self._camera_bounds, tighten=self._tighten, GR=GR)
         iterations = 0
         if robust:
             if self._nominal_wait:
@@ -257,13 +315,23 @@ class RobustSocoController(SocoController):
             except ControlFailure as exc:
                 if exc.status != 'infeasible':
                     raise
+        return self._reduced(self._robust, tick, iterations)
+
+    def _reduced(self, program: ConeProgram, tick: Tick, iterations: int, failure=None):
+        """(command, iterations) of a `rate` program's reduced phase (λ + ρ, the fastest feasible decrease);
+        'infeasible' (or `failure`, why λ itself failed) when not even no decrease is feasible."""
         tick.reduced = True
-        twist, more = self._robust_solve(tick)
-        self._rate, self._relaxed = lam + max(0.0, self._robust.value('rho')), tick.relaxed
+        try:
+            command, more = self._robust_solve(tick) if program is self._robust else program.solve(tick)
+        except ControlFailure as exc:
+            if exc.status == 'infeasible' and failure is not None:
+                raise failure from None
+            raise
+        self._rate, self._relaxed = tick.lam + max(0.0, program.value('rho')), tick.relaxed
         if self._rate >= 1.0 - NO_DECREASE:
-            raise ControlFailure('infeasible', f'no feasible decrease (lambda {self._rate:.6g} >= 1) inside '
-                                 'the velocity and visibility limits')
-        return twist, iterations + more
+            raise failure or ControlFailure('infeasible', f'no feasible decrease (lambda {self._rate:.6g} '
+                                            '>= 1) inside the velocity and visibility limits')
+        return command, iterations + more
 
     def _robust_solve(self, tick: Tick):
         """(twist6, iterations) of the robust program on a tick."""
@@ -274,10 +342,13 @@ class RobustSocoController(SocoController):
         return twist, iterations
 
     def _joint_velocity(self, features, depths, pose, q, J, sv, lower, upper):
-        """Joint space: nominal SOCO's tick (core.soco); when λ cannot be met inside the joint box, the
-        camera velocity rows and (3.22) ('infeasible', 'joint_limit'), the fastest feasible decrease
-        inside all of them. The uncertainty bounds are not used in joint space."""
+        """Joint space: nominal SOCO's tick (core.soco) when the model is exact and there is no latency,
+        else the robust program on q̇ (`_robust_joint_velocity`); when λ cannot be met inside the joint
+        box, the camera velocity rows and (3.22) ('infeasible', 'joint_limit'), the fastest feasible
+        decrease inside all of them."""
         self._rate = self.config.error_reduction_rate
+        if not self._nominal_model():
+            return self._robust_joint_velocity(features, depths, pose, J, sv, lower, upper)
         try:
             return super()._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
         except ControlFailure as exc:
@@ -286,17 +357,36 @@ class RobustSocoController(SocoController):
             failure = exc
         if self._rated is None:
             self._rated = self._joint_program(len(features), boxed=True, rate=True)
+        data = self._tick_data(features, depths, pose)
+        tick = self._joint_tick(data, J, sv, lower, upper)
+        return self._reduced(self._rated, tick, 0, failure)
+
+    def _robust_joint_velocity(self, features, depths, pose, J, sv, lower, upper):
+        """(q̇, iterations): the robust boxed program on q̇ (the uncertainty bounds, the hand-eye and joint
+        errors, the latency bound), its reduced phase when λ is infeasible."""
+        data = self._tick_data(features, depths, pose)
+        if data is None:
+            return [0.0] * self.robot.n, 0
+        u = self._uncertainty
+        B = jacobian_radius(joint_reach(self.robot), u) if u.joint_rad else None
+        L, R, GR, D, noise = self._model_terms(features, depths, data[2], J, B)
+        delayed = self._latency > 0.0
+        if self._robust_joint is None or self._robust_joint.structure.delayed != delayed:
+            self._robust_joint = ConeProgram(Structure(
+                len(features), self.robot.n, None, self.config.image_bounds, tuple(self._twist_rows.tolist()),
+                joint_box=True, rate=True, robust=True, delayed=delayed, rate_epsilon=JOINT_RATE_EPSILON),
+                'robust SOCO')
+        tick = self._joint_tick(data[:3] + (L,) + data[4:], J, sv, lower, upper, R=R, D=D, noise_px=noise,
+                                GR=GR)
         try:
-            qdot, iterations = self._solve_boxed(self._rated, features, depths, pose, J, sv, lower, upper)
+            qdot, iterations = self._robust_joint.solve(tick)
+            self._relaxed = tick.relaxed
+            return qdot, iterations
         except ControlFailure as exc:
-            if exc.status == 'infeasible':   # not even no decrease: the first failure says why
-                raise failure from None
-            raise
-        rate = self.config.error_reduction_rate + max(0.0, self._rated.value('rho'))
-        if rate >= 1.0 - NO_DECREASE:
-            raise failure
-        self._rate = rate
-        return qdot, iterations
+            if exc.status != 'infeasible':
+                raise
+            failure = self._joint_limit_failure(exc, lower, upper) or exc
+        return self._reduced(self._robust_joint, tick, 0, failure)
 
     def _stretched_nominal(self, features, depths, L_nominal, tick):
         """(twist, iterations) of nominal SOCO's direction stretched to the robust (3.17), when it meets
@@ -308,9 +398,11 @@ class RobustSocoController(SocoController):
             return None, 0
         twist, t, w = np.asarray(twist), tick, tick.w
         d = twist * t.dt
+        d_x = np.abs(d[self._free])
+        worst = w * (t.R @ d_x) if t.GR is None else np.concatenate((t.GR @ d_x, w * (t.R @ d_x)))
         kappa = stretch_to_robust_cone(np.concatenate((t.e_c, w * t.e_s)),
                                        np.concatenate((t.G @ d, w * (t.L @ d))),
-                                       w * float(np.linalg.norm(t.R @ np.abs(d))), t.lam * t.sigma)
-        if kappa is None or not admits(self._robust.structure, kappa * twist, t.D + kappa * d, t):
+                                       float(np.linalg.norm(worst)), t.lam * t.sigma)
+        if kappa is None or not admits(self._robust.structure, kappa * twist, t.D + kappa * d[self._free], t):
             return None, iterations
         return (kappa * twist).tolist(), iterations

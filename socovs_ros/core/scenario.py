@@ -295,11 +295,8 @@ def _controller(value, robot) -> Tuple[ControllerConfig, dict]:
             raise ConfigError(f'controller.{key}: {why} (expected {", ".join(CONTROLLER_KEYS)})')
     given = {key: check_value(specs[key], item, f'controller.{key}') for key, item in value.items()}
     space = given.get('space', 'camera' if robot is None else 'joint')
-    robust = [key for key in given if key.startswith('uncertainty_') and given[key]]
     if space == 'joint' and robot is None:
         raise ConfigError('controller.space: joint space needs a robot: section')
-    if space == 'joint' and robust:
-        raise ConfigError(f'controller.{robust[0]}: robust SOCO plans the camera twist only (space: camera)')
     defaults = {spec.name: [] if spec.default is ARRAY else spec.default for spec in CONTROLLER}
     parameters = {**defaults, **SIMULATION_DEFAULTS, **given, 'space': space}
     try:

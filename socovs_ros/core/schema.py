@@ -81,15 +81,21 @@ CONTROLLER = (
          (1e-9, 360.0)),
     Spec('fallback_to_ibvs', False, 'when SOCO or PBVS fails on a tick, command IBVS for that tick '
          '(a diagnostic says so) instead of stopping with fault'),
-    Spec('uncertainty_focal_rel', 0.0, 'robust SOCO (core.robust_soco; camera space only, ignored with space '
-         'joint): |f/f_true - 1| bound of fx and fy', (0.0, 0.5)),
+    Spec('uncertainty_focal_rel', 0.0, 'robust SOCO (core.robust_soco, docs/robustness.md; camera and joint '
+         'space): |f/f_true - 1| bound of fx and fy', (0.0, 0.5)),
     Spec('uncertainty_principal_px', 0.0, 'robust SOCO: |c - c_true| bound of cx and cy (px)', (0.0, 200.0)),
     Spec('uncertainty_depth_rel', 0.0, 'robust SOCO: |Z_true/Z - 1| bound of every depth', (0.0, 0.5)),
     Spec('uncertainty_noise_px', 0.0, 'robust SOCO: bound of the pixel noise of every coordinate',
          (0.0, 20.0)),
-    Spec('uncertainty_latency_s', 0.0, 'delay of a command beyond the age of the features it answers '
-         '(transport, the driver) (s): in robust SOCO\'s (3.22), and in joint space the joint limits hold '
-         'over it too', (0.0, 0.5)),
+    Spec('uncertainty_latency_s', 0.0, 'upper bound of the delay of a command beyond the age of the features '
+         'it answers (transport, the driver) (s): robust SOCO\'s (3.22) holds for every delay from 0 up to '
+         'it, and in joint space the joint limits hold over it too', (0.0, 0.5)),
+    Spec('uncertainty_hand_eye_deg', 0.0, 'robust SOCO: angle between the believed and the true camera '
+         'frame on the arm (the hand-eye rotation error, deg)', (0.0, 30.0)),
+    Spec('uncertainty_hand_eye_m', 0.0, 'robust SOCO: distance between the believed and the true camera '
+         'origin (the hand-eye translation error, m)', (0.0, 0.2)),
+    Spec('uncertainty_joint_rad', 0.0, 'robust SOCO, joint space: |q_measured - q_true| bound of every '
+         'joint (rad; a revolute chain)', (0.0, 0.1)),
     Spec('latency_compensation', True, 'robust SOCO: the visibility constraint (3.22) holds over the '
          'measured age of the answered features plus uncertainty_latency_s, not one tick only'),
     Spec('max_latency_s', 0.2, 'cap of that latency (s); features older than this are answered as if '

@@ -114,9 +114,9 @@ class ControllerConfig:
             if self.depth_mode == 'desired' and not self.uncertainty.is_nominal:
                 raise ConfigError('uncertainty: robust SOCO needs the measured depths '
                                   '(depth_mode current or mean, not desired)')
-            if self.space == 'joint' and not self.uncertainty.is_nominal:
-                raise ConfigError('uncertainty: robust SOCO plans the camera twist only; use space: camera '
-                                  'or no uncertainty bounds')
+            if self.space != 'joint' and self.uncertainty.joint_rad:
+                raise ConfigError('uncertainty.joint_rad: bounds the joint-space program\'s Jacobian (space: '
+                                  'joint); camera space does not use the joints')
         return self
 
     def velocity_box(self, masked: bool = True) -> Tuple[np.ndarray, np.ndarray]:

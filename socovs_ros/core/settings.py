@@ -66,7 +66,7 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
         image_bounds=tuple(bounds) if bounds else None,
         linear_velocity_limit=values['linear_velocity_limit'],
         angular_velocity_limit=values['angular_velocity_limit'], axis_mask=tuple(values['axis_mask']),
-        uncertainty=_uncertainty(values, space),
+        uncertainty=_uncertainty(values),
         space=space, joint_limit_margin=values['joint_limit_margin'],
         joint_accelerations=_joint_accelerations(values['joint_limits_file']),
         drive_lag_s=values['drive_lag_s'],
@@ -89,11 +89,10 @@ def build_settings(values: dict, n_points: int, space: str = 'camera') -> Settin
                     features_parameter(values['desired_features'], n_points), joints.validate())
 
 
-def _uncertainty(values: dict, space: str) -> Optional[Uncertainty]:
-    """Robust SOCO's bounds, or None: all zero (nominal SOCO), or joint space (it plans the camera twist
-    only)."""
+def _uncertainty(values: dict) -> Optional[Uncertainty]:
+    """Robust SOCO's bounds, or None when all are zero (nominal SOCO)."""
     u = Uncertainty(**{key: values[f'uncertainty_{key}'] for key in UNCERTAINTY_KEYS})
-    return None if space != 'camera' or u.is_nominal else u
+    return None if u.is_nominal else u
 
 
 def _joint_accelerations(path: str):

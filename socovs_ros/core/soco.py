@@ -229,10 +229,13 @@ class SocoController(VisualServoController):
             return outputs[-1].joint_velocities, outputs[-1].iterations
         first, tightened = self._first_solve(solve, len(features), self._nominal_model())
         q = np.asarray(m.joint_positions, dtype=float)
-        window = self._window(features, depths, self.config.dt + self.latency_s + self._coasting(),
-                              joint_motions(self.robot, q))
+        offset = self._pending_joints()   # the latency: the pending motion, or this command acting longer
+        motions = joint_motions(self.robot, q, offset)
+        horizon = self.config.dt + self._coasting() + (self.latency_s if offset is None else 0.0)
+        window = self._window(features, depths, horizon, motions,
+                              None if offset is None else motions(np.zeros(self.robot.n), np.zeros(1))[0])
         reach = joint_reach(self.robot)
-        if reach is not None:
+        if reach is not None and offset is None:
             used = self._goal_depths if depths is None else depths
             J = self.jacobian
             window.gate = twist_gate(window, pixel_interaction_matrix(self.camera, features, used), used,
@@ -256,6 +259,9 @@ class SocoController(VisualServoController):
         """core.visibility's exact prediction of this tick over `horizon` s (believed points and bounds)."""
         points = camera_points(self.camera, features, self._goal_depths if depths is None else depths)
         s_lo, s_hi = image_limits(tuple(self.config.image_bounds), len(features))
+        spread = self._bounds_spread()
+        if spread is not None:
+            s_lo, s_hi = s_lo + spread[1], s_hi - spread[0]
         return Window(self.camera, points, s_lo, s_hi, horizon, motions, self._worst_case(), start, features)
 
     def _set_tightening(self, hi, lo) -> None:
@@ -269,6 +275,16 @@ class SocoController(VisualServoController):
 
     def _pending_motion(self):
         """T_now_start: the camera's motion before this tick's command acts (robust_soco: the latency)."""
+        return None
+
+    def _pending_joints(self) -> Optional[np.ndarray]:
+        """Joint space: the joints' motion before this tick's command acts (robust_soco: the latency's
+        pending commands; None: the command is taken to act over the latency too)."""
+        return None
+
+    def _bounds_spread(self):
+        """(hi, lo) px (2n,) each: how much further inside (3.22) this tick's motion must stay (robust_soco:
+        for a latency shorter than its bound); None: none."""
         return None
 
     def _worst_case(self):
@@ -294,12 +310,14 @@ class SocoController(VisualServoController):
         return twist, iterations
 
     def _joint_velocity(self, features, depths, pose, q, J, sv, lower, upper):
-        n = self.robot.n
         if self._problem is None:
             self._problem = self._joint_program(len(features))
+        data = self._tick_data(features, depths, pose)
+        if data is None:
+            return [0.0] * self.robot.n, 0
         iterations, relaxed_solved = 0, False
         if not self._box_bound:   # an 'infeasible' here: λ cannot be met even without the boxes
-            qdot, iterations = self._solve(self._problem, features, depths, pose, J)
+            qdot, iterations = self._problem.solve(self._joint_tick(data, J))
             relaxed_solved = True
             if inside_box(qdot, lower, upper) and (not self._twist_rows.size
                                                    or inside_box((J @ qdot).tolist(), *self._box)):
@@ -307,20 +325,29 @@ class SocoController(VisualServoController):
         if self._boxed is None:
             self._boxed = self._joint_program(len(features), boxed=True)
         try:
-            qdot, more = self._solve_boxed(self._boxed, features, depths, pose, J, sv, lower, upper)
+            qdot, more = self._boxed.solve(self._joint_tick(data, J, sv, lower, upper))
         except ControlFailure as exc:
-            pinned = [self.robot.joint_names[j] for j in range(n) if upper[j] <= 0.0 or lower[j] >= 0.0]
-            if exc.status != 'infeasible' or not pinned:
+            failure = self._joint_limit_failure(exc, lower, upper)
+            if failure is None:
                 raise
             if not relaxed_solved:   # raises 'infeasible' if the limits are not what prevents λ
-                self._solve(self._problem, features, depths, pose, J)
-            raise ControlFailure('joint_limit', f'no motion meets λ with {", ".join(pinned)} at '
-                                 f'{"its" if len(pinned) == 1 else "their"} limit less the margin '
-                                 f'({exc.reason})') from None
+                self._problem.solve(self._joint_tick(data, J))
+            raise failure from None
         held = not inside_box(qdot, [lo + BOX_SLACK for lo in lower], [hi - BOX_SLACK for hi in upper])
         self._box_bound = held or (self._twist_rows.size > 0
                                    and not inside_box((J @ qdot).tolist(), *self._box))
         return qdot, iterations + more
+
+    def _joint_limit_failure(self, exc: ControlFailure, lower, upper) -> Optional[ControlFailure]:
+        """'joint_limit' naming the joints pinned at a position bound, for an 'infeasible' tick with any
+        (None otherwise)."""
+        names = self.robot.joint_names
+        pinned = [names[j] for j in range(self.robot.n) if upper[j] <= 0.0 or lower[j] >= 0.0]
+        if exc.status != 'infeasible' or not pinned:
+            return None
+        return ControlFailure('joint_limit', f'no motion meets λ with {", ".join(pinned)} at '
+                              f'{"its" if len(pinned) == 1 else "their"} limit less the margin '
+                              f'({exc.reason})')
 
     def _joint_program(self, n_points: int, boxed: bool = False, rate: bool = False) -> ConeProgram:
         """The joint-space program: without the boxes, with the joint box and the camera velocity rows
@@ -328,15 +355,6 @@ class SocoController(VisualServoController):
         return ConeProgram(Structure(n_points, self.robot.n, None, self.config.image_bounds,
                                      tuple(self._twist_rows.tolist()) if boxed else (), joint_box=boxed,
                                      rate=rate, rate_epsilon=JOINT_RATE_EPSILON if rate else 1.0))
-
-    def _solve_boxed(self, problem, features, depths, pose, J, sv, lower, upper):
-        """(q̇, iterations) of a boxed `_joint_program` inside this tick's joint box [lower, upper]."""
-        n = self.robot.n
-        x_bounds = np.empty(2 * n)
-        x_bounds[:n], x_bounds[n:] = upper, lower
-        x_bounds[n:] *= -1.0
-        return self._solve(problem, features, depths, pose, J, x_bounds,
-                           VELOCITY_CAP / (self.config.dt * float(sv[-1])), self._twist_bounds)
 
     def _tick_data(self, features, depths, pose):
         """(e_c, e_s, G_c, L, s, σ, degenerate) of a measurement; None at the goal (σ ≈ 0)."""
@@ -359,12 +377,14 @@ class SocoController(VisualServoController):
         degenerate = (norm2_c <= DEGENERATE_NORM ** 2, norm2_s <= DEGENERATE_NORM ** 2)
         return e_c, e_s, G, L, s, math.sqrt(sigma2), degenerate
 
-    def _solve(self, problem, features, depths, pose, T, x_bounds=None, x_cap=None, twist_bounds=None):
-        """(x, iterations) of one joint-space tick of `problem`, v = T x with T = J(q)."""
-        data = self._tick_data(features, depths, pose)
-        if data is None:
-            return [0.0] * problem.structure.m, 0
+    def _joint_tick(self, data, J, sv=None, lower=None, upper=None, **robust) -> Tick:
+        """The joint-space Tick (x = q̇, T = J(q)) of a tick's `_tick_data`, inside the joint box [lower,
+        upper] with the camera velocity rows when given (its σ-scaled cap VELOCITY_CAP/(Δt σ_min(J)), sv
+        the σ of J), and the robust terms R, D, noise_px, GR when given."""
         config = self.config
-        return problem.solve(Tick(*data, config.dt, config.error_reduction_rate, self._weight, self.alpha, T,
-                                  x_bounds=x_bounds, x_cap=x_cap, twist_bounds=twist_bounds,
-                                  reduced=problem.structure.rate, tighten=self._tighten))
+        boxed = {}
+        if lower is not None:
+            boxed = dict(x_bounds=np.concatenate((upper, np.negative(lower))),
+                         x_cap=VELOCITY_CAP / (config.dt * float(sv[-1])), twist_bounds=self._twist_bounds)
+        return Tick(*data, config.dt, config.error_reduction_rate, self._weight, self.alpha, J,
+                    tighten=self._tighten, **boxed, **robust)

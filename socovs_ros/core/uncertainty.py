@@ -1,13 +1,16 @@
 """The uncertainty model of robust SOCO: bounds on what the controller does not know exactly.
 
 `Uncertainty` holds the bounds (docs/robustness.md); `interaction_bounds` is the interval hull of the
-TRUE pixel interaction matrix over every admissible error; `delay_pieces` says which commands act when
-a command acts `latency_s` after the image it answers (the same model for the controller's prediction
-and for the simulated plant).
+TRUE pixel interaction matrix over every admissible error; `twist_map_radius` and `jacobian_radius` bound
+what the arm adds (a hand-eye error, an error of the measured joints) to the map from the command to the
+true camera twist, and `command_radius` carries both into the map from the command to the pixels;
+`delay_pieces` says which commands act when a command acts `latency_s` after the image it answers (the
+same model for the controller's prediction and for the simulated plant), and `pending_range` what
+every latency from 0 up to `latency_s` leaves pending.
 """
 import math
 from dataclasses import dataclass, fields
-from typing import Iterator, Tuple
+from typing import Iterator, Optional, Tuple
 
 import numpy as np
 
@@ -23,7 +26,10 @@ class Uncertainty:
     f_true in [f/(1 + focal_rel), f/(1 - focal_rel)]; principal_px: |c - c_true| <= principal_px for cx
     and cy; depth_rel: Z_true in [Z(1 - depth_rel), Z(1 + depth_rel)] for every point (Z: the depth
     the controller is given); noise_px: every measured coordinate within ±noise_px of the true one;
-    latency_s: a command starts to act this long after the image it answers was taken (and acts Δt).
+    latency_s: a command starts to act at most this long after the image it answers was taken (anything
+    from 0 up to it; it acts Δt); hand_eye_deg, hand_eye_m: the angle and the distance between the
+    believed and the true camera frame on the arm (the hand-eye rotation and translation error);
+    joint_rad: |q_measured - q_true| of every joint (joint space: the Jacobian's error).
     """
 
     focal_rel: float = 0.0
@@ -31,6 +37,9 @@ class Uncertainty:
     depth_rel: float = 0.0
     noise_px: float = 0.0
     latency_s: float = 0.0
+    hand_eye_deg: float = 0.0
+    hand_eye_m: float = 0.0
+    joint_rad: float = 0.0
 
     def validate(self) -> 'Uncertainty':
         """Self, or ConfigError naming the field (e.g. 'uncertainty.focal_rel: ...')."""
@@ -39,9 +48,9 @@ class Uncertainty:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
                     or value < 0.0:
                 raise ConfigError(f'uncertainty.{f.name}: must be a finite number >= 0, got {value!r}')
-        for name in ('focal_rel', 'depth_rel'):
-            if getattr(self, name) >= 1.0:
-                raise ConfigError(f'uncertainty.{name}: must be below 1, got {getattr(self, name)!r}')
+        for name, top in (('focal_rel', 1.0), ('depth_rel', 1.0), ('hand_eye_deg', 180.0)):
+            if getattr(self, name) >= top:
+                raise ConfigError(f'uncertainty.{name}: must be below {top:g}, got {getattr(self, name)!r}')
         return self
 
     @property
@@ -51,8 +60,9 @@ class Uncertainty:
 
     @property
     def model_free(self) -> bool:
-        """No error in L (focal, principal point, depth, noise all zero): the L radius is 0."""
-        return not (self.focal_rel or self.principal_px or self.depth_rel or self.noise_px)
+        """No model error (every bound but the latency zero): the pixel map of the command is exact."""
+        return not (self.focal_rel or self.principal_px or self.depth_rel or self.noise_px
+                    or self.hand_eye_deg or self.hand_eye_m or self.joint_rad)
 
 
 UNCERTAINTY_KEYS = tuple(f.name for f in fields(Uncertainty))
@@ -102,6 +112,63 @@ def interaction_bounds(camera: PinholeCamera, uv: np.ndarray, depths: np.ndarray
         hi.append((0.0, -fy0 * iz0, vz1, fy1 + v2_fy1, -uv_fx0, -fuf0))
     lo, hi = np.array(lo), np.array(hi)
     return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+def twist_map_radius(T: np.ndarray, B: Optional[np.ndarray], uncertainty: Uncertainty) -> np.ndarray:
+    """K (2 x m): ‖(K_true - T)_v,j‖ ≤ K[0, j] and ‖(K_true - T)_ω,j‖ ≤ K[1, j] for every column j of the map
+    K_true = Ad(E⁻¹)(T + ΔT) from the command x to the TRUE camera twist [v; ω], with B (2 x m, None: 0)
+    the same norms of ΔT and E the hand-eye error (angle θ, distance ρ).
+
+    Ad(E⁻¹) - I = [[Rᵀ - I, -Rᵀ[p]×], [0, Rᵀ - I]] with ‖Rᵀ - I‖ = 2 sin(θ/2) = c and ‖Rᵀ[p]×‖ = ‖p‖ ≤ ρ, and
+    K_true - T = (Ad - I)(T + ΔT) + ΔT: K[0] = c (t_v + b_v) + ρ (t_ω + b_ω) + b_v and
+    K[1] = c (t_ω + b_ω) + b_ω, t the norms of T's column parts."""
+    c, rho = 2.0 * math.sin(0.5 * math.radians(uncertainty.hand_eye_deg)), uncertainty.hand_eye_m
+    t = np.vstack((np.linalg.norm(T[:3], axis=0), np.linalg.norm(T[3:], axis=0)))
+    b = np.zeros(t.shape) if B is None else B
+    tb = t + b
+    return np.vstack((c * tb[0] + rho * tb[1] + b[0], c * tb[1] + b[1]))
+
+
+def jacobian_radius(reach: tuple, uncertainty: Uncertainty) -> np.ndarray:
+    """B (2 x n): ‖ΔJ_v,j‖ ≤ B[0, j], ‖ΔJ_ω,j‖ ≤ B[1, j] for ΔJ = J(q_true) - J(q) when |q_true - q| ≤
+    joint_rad per joint (revolute chain, tool-frame Jacobian). Column j depends on the joints k > j only, with
+    ‖∂J_j/∂q_k‖ the Lie bracket of two unit-axis twists: (‖v‖, ‖ω‖) ≤ (D_j + D_k, 1) (D:
+    core.visibility.joint_reach, plus hand_eye_m for the true camera's origin)."""
+    eps, D = uncertainty.joint_rad, [d + uncertainty.hand_eye_m for d in reach]
+    B = np.zeros((2, len(D)))
+    for j in range(len(D)):
+        after = D[j + 1:]
+        B[0, j], B[1, j] = eps * sum(D[j] + d for d in after), eps * len(after)
+    return B
+
+
+def command_radius(L: np.ndarray, R: np.ndarray, T: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """The pixel radius (2n x m) of the map from the command x to the true pixel motion L_true K_true,
+    with L_true ∈ L ± R (`interaction_bounds`) and K the column norms of K_true - T (`twist_map_radius`):
+    |L_true K_true - L T| ≤ R |T| + |L_true (K_true - T)|, the last row by row at most
+    ‖(|L| + R)_i,v‖ K[0] + ‖(|L| + R)_i,ω‖ K[1] (Cauchy-Schwarz per part)."""
+    return R @ np.abs(T) + part_radius(np.abs(L) + R, K)
+
+
+def part_radius(M: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """|M δ| bound per row and column of δ (k x m), for a twist change δ whose columns have part norms
+    K (2 x m): ‖M_i,v‖ K[0] + ‖M_i,ω‖ K[1] (the pixel rows of `command_radius`, the pose rows G_c)."""
+    return np.outer(np.linalg.norm(M[:, :3], axis=1), K[0]) + np.outer(np.linalg.norm(M[:, 3:], axis=1), K[1])
+
+
+def pending_range(history: list, latency_s: float, dt: float, width: int) -> Tuple[np.ndarray, np.ndarray]:
+    """(D, Δ): D the displacement pending at latency_s (the commands already issued that act in the next
+    latency_s, as `delay_pieces`), and Δ (k x width) the rows D(ℓ) - D at the latencies ℓ = 0, Δt, 2Δt, ...
+    below latency_s: with latency ℓ the pending displacement is D(ℓ) = Σ_j h_j clip(ℓ - j Δt, 0, Δt) (h_0
+    the last command, zero before the history), piecewise linear in ℓ, so any linear function of
+    D(ℓ) - D over ℓ in [0, latency_s] has its extremes among these rows (or 0, at ℓ = latency_s)."""
+    total, D_at = np.zeros(width), []
+    whole = int(math.floor(latency_s / dt + 1e-12))
+    for j in range(whole + 1):
+        D_at.append(total.copy())
+        h = history[-1 - j] if j < len(history) else np.zeros(width)
+        total = total + (dt if j < whole else latency_s - whole * dt) * h
+    return total, np.array(D_at) - total
 
 
 def delay_pieces(k: int, latency_s: float, dt: float, start: float,

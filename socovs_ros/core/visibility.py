@@ -125,10 +125,11 @@ def twist_motions(twist, times: np.ndarray, start: Optional[np.ndarray] = None) 
     return out if start is None else start @ out
 
 
-def joint_motions(robot, q: np.ndarray) -> Callable:
-    """motions(q̇, times) -> (N, 4, 4): T(q)⁻¹ T(q + q̇ t), the camera's motion under a constant q̇ from q
-    (forward kinematics; T(q)⁻¹ computed once, at the first call)."""
+def joint_motions(robot, q: np.ndarray, offset: Optional[np.ndarray] = None) -> Callable:
+    """motions(q̇, times) -> (N, 4, 4): T(q)⁻¹ T(q + D + q̇ t), the camera's motion under a constant q̇ from
+    q moved by D = offset (the pending motion; None: 0) (forward kinematics; T(q)⁻¹ computed once)."""
     inverse = []
+    start = q if offset is None else q + offset
 
     def motions(qdot, times):
         if not inverse:
@@ -136,7 +137,7 @@ def joint_motions(robot, q: np.ndarray) -> Callable:
             inverse.append(np.eye(4))
             inverse[0][:3, :3] = T0[:3, :3].T
             inverse[0][:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
-        return inverse[0] @ np.array([robot.forward(q + qdot * t) for t in times.tolist()])
+        return inverse[0] @ np.array([robot.forward(start + qdot * t) for t in times.tolist()])
     return motions
 
 
@@ -171,7 +172,8 @@ def sample_times(horizon: float, samples: int) -> np.ndarray:
 class Window:
     """One tick's exact prediction: the believed points, the bounds (s_lo, s_hi) tiled (2n,), the window
     `horizon` (s) a command acts, `motions(command, times)` -> (N, 4, 4) the camera's motion from the
-    start of the command, and robust `worst(command, times)` -> (N, 2n) the model error (3.22) covers."""
+    start of the command, and robust `worst(command, times)` -> (N, 2n) the model error (3.22) covers
+    (command None: no command, the error of the pending motion alone)."""
 
     def __init__(self, camera, points: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray, horizon: float,
                  motions: Callable, worst: Optional[Callable] = None, start: Optional[np.ndarray] = None,
@@ -186,7 +188,7 @@ class Window:
         self.lo, self.hi = np.minimum(s_lo, origin), np.maximum(s_hi, origin)   # relaxed where outside
         self.region = (self.lo.tolist(), self.hi.tolist())     # where the points stay (twist_gate)
         if worst is not None:   # robust (camera): outside in the worst case at t = 0, the program's
-            reach = worst(np.zeros(6), np.zeros(1))[0]      # relaxed row governs alone (docs/visibility.md)
+            reach = worst(None, np.zeros(1))[0]             # relaxed row governs alone (docs/visibility.md)
             self.lo[origin - reach < s_lo] = -np.inf
             self.hi[origin + reach > s_hi] = np.inf
         self.origin = origin
@@ -265,7 +267,7 @@ def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray, twist_of=None,
             return False
         hi, lo = room_hi, room_lo
         if window.worst is not None:   # robust: the model error at both ends (convex in t too)
-            worst = np.broadcast_to(window.worst(twist, np.array([0.0, H])), (2, len(hi)))
+            worst = np.broadcast_to(window.worst(command, np.array([0.0, H])), (2, len(hi)))
             if np.any(worst[0] > np.minimum(hi, lo)):
                 return False
             hi, lo = (np.subtract(hi, worst[1])).tolist(), (np.subtract(lo, worst[1])).tolist()

@@ -10,7 +10,9 @@ rpy_deg = [roll, pitch, yaw], R = Rz(yaw)·Ry(pitch)·Rx(roll).
 
 With a `robot:` section the camera is carried by an arm: `initial_joints` replaces the initial pose
 (T_target_camera(t0) = T_base_target⁻¹ · T_base_camera(q0)), and the controller plans in joint space
-unless `controller.space` is 'camera'.
+unless `controller.space` is 'camera'. As `controller_camera` for the intrinsics, `robot.controller_hand_eye`
+is the hand-eye the controller believes (default: `hand_eye`) and `robot.joint_offset_rad` the constant
+error of its measured joints (measured = true + offset; default zeros).
 """
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,8 +48,9 @@ CONTROLLER_KEYS = ('method', 'rate_hz', 'lambda', 'gain', 'convergence_time_cons
     tuple(f'uncertainty_{key}' for key in UNCERTAINTY_KEYS)
 #: Where a scenario's defaults differ from the node's: a simulated arm has no velocity limit unless given.
 SIMULATION_DEFAULTS = {'linear_velocity_limit': None, 'angular_velocity_limit': None, 'max_latency_s': 0.0}
-ROBOT_KEYS = ('model', 'base_link', 'tip_link', 'hand_eye', 'target_in_base', 'initial_joints',
-              'joint_limits', 'time_constant_s', 'saturate_acceleration')
+ROBOT_KEYS = ('model', 'base_link', 'tip_link', 'hand_eye', 'controller_hand_eye', 'target_in_base',
+              'initial_joints', 'joint_offset_rad', 'joint_limits', 'time_constant_s',
+              'saturate_acceleration')
 POLARITIES = ('dark_on_light', 'light_on_dark')
 
 
@@ -62,7 +65,12 @@ class Convergence:
 
 @dataclass
 class RobotSetup:
-    """The arm of a scenario: its model (tool = the camera optical frame), the target and the start."""
+    """The arm of a scenario: its model (tool = the camera optical frame), the target and the start.
+
+    `model` (with `hand_eye`) is the true arm: it moves the camera. `controller_model` (with
+    `controller_hand_eye`) is what the controller and a camera-space driver believe, and they measure
+    the joints as q + `joint_offset_rad` (`measured_joints`).
+    """
 
     model: RobotModel                    # chain base_link -> tip_link · hand_eye
     model_path: str                      # as resolved (a file)
@@ -74,6 +82,19 @@ class RobotSetup:
     #: joint_limits: the controller's acceleration limits ((joint, a_max), ...; core.joint_limits)
     joint_accelerations: Tuple[Tuple[str, float], ...] = ()
     drive: Drive = Drive()               # the true arm's velocity loop (core.drive); ideal by default
+    controller_hand_eye: np.ndarray = None   # 4x4 the believed T_tip_camera (None: hand_eye)
+    controller_model: RobotModel = None      # chain · controller_hand_eye (None: model)
+    joint_offset_rad: np.ndarray = None      # (n,) measured - true joint positions (None: zeros)
+
+    def __post_init__(self):
+        if self.controller_model is None:
+            self.controller_model, self.controller_hand_eye = self.model, self.hand_eye
+        if self.joint_offset_rad is None:
+            self.joint_offset_rad = np.zeros(self.model.n)
+
+    def measured_joints(self, q) -> np.ndarray:
+        """What the controller measures at the true joint positions q: q + joint_offset_rad."""
+        return q + self.joint_offset_rad
 
     def camera_pose(self, q) -> np.ndarray:
         """T_target_camera at joint positions q."""
@@ -160,8 +181,6 @@ def scenario_from_dict(data: dict, default_name: str = 'scenario', base_dir=None
                                 for k in ('feature_px', 'position_m', 'rotation_deg')))
     target = _target(data.get('target'), len(points))
     latency_s = _number(data.get('latency_s', 0.0), 'latency_s', minimum=0.0)
-    if latency_s and robot is not None:
-        raise ConfigError('latency_s: not simulated for an arm (robot: section) yet; use 0')
     return Scenario(name, camera, controller_camera, points, desired_pose, initial_pose, controller.dt,
                     max_steps, noise_px, seed, controller.image_bounds, controller, convergence, target,
                     latency_s, robot, parameters)
@@ -295,11 +314,9 @@ def _controller(value, robot) -> Tuple[ControllerConfig, dict]:
             raise ConfigError(f'controller.{key}: {why} (expected {", ".join(CONTROLLER_KEYS)})')
     given = {key: check_value(specs[key], item, f'controller.{key}') for key, item in value.items()}
     space = given.get('space', 'camera' if robot is None else 'joint')
-    robust = [key for key in given if key.startswith('uncertainty_') and given[key]]
     if space == 'joint' and robot is None:
         raise ConfigError('controller.space: joint space needs a robot: section')
-    if space == 'joint' and robust:
-        raise ConfigError(f'controller.{robust[0]}: robust SOCO plans the camera twist only (space: camera)')
+    _check_robust_space(space, given)
     defaults = {spec.name: [] if spec.default is ARRAY else spec.default for spec in CONTROLLER}
     parameters = {**defaults, **SIMULATION_DEFAULTS, **given, 'space': space}
     try:
@@ -310,6 +327,13 @@ def _controller(value, robot) -> Tuple[ControllerConfig, dict]:
         config = config.replace(joint_accelerations=robot.joint_accelerations,
                                 drive_lag_s=robot.drive.lag(config.dt))
     return config, parameters
+
+
+def _check_robust_space(space: str, given: dict) -> None:
+    """Robust SOCO (any uncertainty_* bound) is refused in joint space until its program covers it."""
+    robust = [key for key in given if key.startswith('uncertainty_') and given[key]]
+    if space == 'joint' and robust:
+        raise ConfigError(f'controller.{robust[0]}: robust SOCO plans the camera twist only (space: camera)')
 
 
 def _robot(value, base_dir) -> RobotSetup:
@@ -333,6 +357,8 @@ def _robot(value, base_dir) -> RobotSetup:
     except ConfigError as exc:
         raise ConfigError(f'robot.model: {exc}') from None
     hand_eye = _pose(value['hand_eye'], 'robot.hand_eye') if value.get('hand_eye') is not None else np.eye(4)
+    believed = _pose(value['controller_hand_eye'], 'robot.controller_hand_eye') \
+        if value.get('controller_hand_eye') is not None else None
     T_base_target = _pose(_required(value, 'target_in_base', 'robot.'), 'robot.target_in_base')
     q0 = _vector(_required(value, 'initial_joints', 'robot.'), chain.n, 'robot.initial_joints')
     outside = np.flatnonzero(joint_margins(chain, q0) < 0.0)
@@ -340,9 +366,11 @@ def _robot(value, base_dir) -> RobotSetup:
         joint = chain.joints[outside[0]]
         raise ConfigError(f'robot.initial_joints: {joint.name} = {q0[outside[0]]:g} is outside its range '
                           f'[{joint.lower:g}, {joint.upper:g}]')
+    offset = _vector(value.get('joint_offset_rad', [0.0] * chain.n), chain.n, 'robot.joint_offset_rad')
     accelerations, drive = _drive(value, chain, base_dir)
+    believed_model = None if believed is None else chain.with_tool(believed)
     return RobotSetup(chain.with_tool(hand_eye), str(path), T_base_target, q0, *links, hand_eye,
-                      accelerations, drive)
+                      accelerations, drive, believed, believed_model, offset)
 
 
 def _drive(value: dict, chain: RobotModel, base_dir):

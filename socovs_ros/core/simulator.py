@@ -16,10 +16,17 @@ true errors are in the metrics: with a miscalibrated belief they may lie slightl
 that the measured ones met), and stops when the session has been neither servoing nor converged for
 MAX_FAILED_TICKS ticks in a row (status joint_limit, lost or solver_failed, with the session's reason).
 
-With a robot (scenario.robot) the camera is the arm's tool: the joints are integrated exactly
-(q + q̇Δt, the joint velocity held over the tick) and the camera pose is the forward kinematics. In
-joint space the controller's q̇ is executed; in camera space its twist is executed by damped least
-squares scaled into the joint speed box, as a driver or MoveIt Servo would. A joint that passes its
+The command answering the image of t_k acts on [t_k + latency_s, t_k+1 + latency_s) (core.uncertainty.
+delay_pieces; zero before the run), in camera space and with an arm alike: a tick executes the pieces of
+the commands acting in it, sampled along each.
+
+With a robot (scenario.robot) the camera is the arm's tool: the joints are integrated through the true
+arm's drives (core.drive; exactly q + q̇t for the ideal drive) and the camera pose is the forward
+kinematics of the TRUE arm (robot.model, its hand_eye). The session gets the believed arm
+(robot.controller_model, controller_hand_eye) and measures the true joints at t_k plus
+robot.joint_offset_rad. In joint space the controller's q̇ is executed; in camera space its twist is
+executed by damped least squares of the believed arm scaled into the joint speed box, as a driver or
+MoveIt Servo would. A joint that passes its
 range stops the run with 'joint_limit'. The metrics add min_joint_margin (signed, rad or m; negative:
 violated), joint_limits_violated, max_joint_speed_ratio (largest |q̇|/limit), max_twist_mismatch (largest
 ‖planned - executed‖/‖planned‖ of the camera twist) and, for SOCO, the error cone (3.17) of the
@@ -156,7 +163,7 @@ class _Run:
         self.session = ServoSession(settings, points, space=config.space, enabled=True)
         self.session.set_camera(scenario.controller_camera)
         if config.space == 'joint':
-            self.session.set_robot(robot.model)
+            self.session.set_robot(robot.controller_model)   # the believed hand-eye
         self.q = None if robot is None else robot.initial_joints.copy()
         self.T = scenario.initial_pose.copy()
         self.start_distance = np.linalg.norm(self.T[:3, 3] - points.mean(axis=0))
@@ -226,10 +233,11 @@ class _Run:
             return self._stop(RunStatus.POSE_FAILED, f'pose estimation failed at tick {step}: {failure}')
         self.previous = estimate.T_camera_target
         self.session.measure(t, measured, estimate.T_camera_target, t)
-        if self.q is not None:
-            self.session.joint_positions(t, self.q, t)
+        joints = None if self.q is None else s.robot.measured_joints(self.q)   # true at t_k + offset
+        if joints is not None:
+            self.session.joint_positions(t, joints, t)
         self.measurement = ServoMeasurement(measured, estimate.depths_m,
-                                            invert_transform(estimate.T_camera_target), self.q)
+                                            invert_transform(estimate.T_camera_target), joints)
         self.decision = decision = self.session.tick(t)
         if decision.control_status:
             self.statuses.append(decision.control_status)
@@ -247,53 +255,62 @@ class _Run:
         return False
 
     def execute(self, step: int) -> None:
-        """Move the true world by this tick's command (held over Δt, after the scenario's latency)."""
+        """Move the true world over [t_k, t_k+1) by the commands acting then (this tick's, issued at t_k,
+        acts from t_k + latency_s: `_acting`)."""
         s, command = self.scenario, self.decision.command.values
         if s.robot is None:
             self.twists[-1] = np.asarray(command, dtype=float)
-            self.issued.append(self.twists[-1])   # the commands acting in [t_k, t_k+1) after s.latency_s
-            for j, seconds in delay_pieces(step, s.latency_s, s.dt, 0.0, s.dt):
-                twist = self.issued[j] if j >= 0 else np.zeros(6)
-                pieces = max(1, math.ceil(MARGIN_SAMPLES * seconds / s.dt - 1e-9))
-                for _ in range(pieces):          # the true points along the motion, not only at its end
-                    self.T = integrate_twist(self.T, twist, seconds / pieces)
+            for twist, seconds, samples in self._acting(step, self.twists[-1]):
+                for _ in range(samples):          # the true points along the motion, not only at its end
+                    self.T = integrate_twist(self.T, twist, seconds / samples)
                     self._sample_margin(self.T)
             return
         servoing = self.decision.state == ServoState.SERVOING
         planned = self.session.last.camera_twist if servoing else np.zeros(6)
         qdot = command if self.config.space == 'joint' else None
-        q = self.q
-        u = _arm_command(s.robot, q, planned, qdot, self.mismatches)
+        u = _arm_command(s.robot, self.q, planned, qdot, self.mismatches)
         self.commanded.append(u)
-        self.q, self.T = self._drive_arm(q, u)
+        self.q, self.T = self._drive_arm(self.q, self._acting(step, u))
         controller = self.session.controller
         if servoing and self.decision.control_status == ControlStatus.OK:
             ratio = controller.error_cone_ratio(self.measurement, self.twists[-1])
             if ratio is not None:
                 self.cone_ratios.append(ratio - self.config.error_reduction_rate)
 
-    def _drive_arm(self, q: np.ndarray, u: np.ndarray):
-        """Execute the held command u for one tick on the true arm's drives (core.drive; exactly q + u t
+    def _acting(self, step: int, command: np.ndarray) -> list:
+        """[(command, seconds, samples), ...]: the pieces of [t_k, t_k+1), in order. Command j (issued at
+        t_j) acts on [t_j + latency_s, t_j+1 + latency_s) (core.uncertainty.delay_pieces; zero before the
+        run); each piece is sampled about MARGIN_SAMPLES times per Δt."""
+        s = self.scenario
+        self.issued.append(command)
+        return [(self.issued[j] if j >= 0 else np.zeros_like(command), seconds,
+                 max(1, math.ceil(MARGIN_SAMPLES * seconds / s.dt - 1e-9)))
+                for j, seconds in delay_pieces(step, s.latency_s, s.dt, 0.0, s.dt)]
+
+    def _drive_arm(self, q: np.ndarray, pieces: list):
+        """Execute the pieces (`_acting`) of one tick on the true arm's drives (core.drive; exactly q + u t
         for the ideal drive), sampling the image margin, the joint margins and the executed acceleration
-        MARGIN_SAMPLES times; records the tick's mean executed q̇ and camera twist. (q after Δt, pose)."""
+        `samples` times a piece; records the tick's mean executed q̇ and camera twist. (q after Δt, pose)."""
         robot, dt, drive = self.scenario.robot, self.scenario.dt, self.scenario.robot.drive
-        h = dt / MARGIN_SAMPLES
-        position, velocity = q, self.v
-        for k in range(1, MARGIN_SAMPLES + 1):
+        position, velocity, mean = q, self.v, np.zeros(robot.model.n)
+        for u, seconds, samples in pieces:
+            start, h = position, seconds / samples
+            for k in range(1, samples + 1):
+                if drive.ideal:
+                    position, moved = start + u * (k * seconds / samples), u
+                else:
+                    moved, step = drive.step(velocity.tolist(), u.tolist(), h)
+                    moved, position = np.array(moved), position + np.array(step)
+                self.executed_changes.append(np.abs(moved - velocity) / h)
+                velocity = moved
+                self.sampled_joints.append(position)
+                self._sample_margin(robot.camera_pose(position))
             if drive.ideal:
-                position, moved = q + u * (k * dt / MARGIN_SAMPLES), u
-            else:
-                moved, step = drive.step(velocity.tolist(), u.tolist(), h)
-                moved, position = np.array(moved), position + np.array(step)
-            self.executed_changes.append(np.abs(moved - velocity) / h)
-            velocity = moved
-            self.sampled_joints.append(position)
-            self._sample_margin(robot.camera_pose(position))
-        final = q + u * dt if drive.ideal else position
+                position, mean = start + u * seconds, mean + u * (seconds / dt)
         self.v = velocity
-        mean = u if drive.ideal else (final - q) / dt
+        mean = mean if drive.ideal else (position - q) / dt
         self.joint_speeds[-1], self.twists[-1] = mean, robot.model.camera_jacobian(q, pose=False)[1] @ mean
-        return final, robot.camera_pose(final)
+        return position, robot.camera_pose(position)
 
     def _sample_margin(self, T_target_camera) -> None:
         """The smallest signed distance of the true image points to the bounds (3.22), or the image
@@ -340,17 +357,20 @@ class _Run:
 
 
 def _arm_command(robot, q, planned, qdot, mismatches) -> np.ndarray:
-    """The joint velocity commanded this tick; records the mismatch of its camera twist to the planned.
+    """The joint velocity commanded this tick at the true joints q; records the mismatch of the camera
+    twist it makes on the TRUE arm to the planned one.
 
-    Joint space: the session's q̇. Camera space: its twist through damped least squares, scaled into
-    the speed box. A tick that is not servoing holds the arm (zero command).
+    Joint space: the session's q̇. Camera space: its twist through damped least squares of the believed
+    arm (robot.controller_model at the measured joints, as a driver has them), scaled into the speed
+    box. A tick that is not servoing holds the arm (zero command).
     """
-    _, J = robot.model.camera_jacobian(q)
+    J = robot.model.camera_jacobian(q, pose=False)[1]
     planned = np.asarray(planned, dtype=float)
     if qdot is not None:
         qdot = np.asarray(qdot, dtype=float)
     elif np.any(planned):
-        qdot = scale_into_box(damped_least_squares(J, planned), robot.model.velocity)
+        believed = robot.controller_model.camera_jacobian(robot.measured_joints(q), pose=False)[1]
+        qdot = scale_into_box(damped_least_squares(believed, planned), robot.model.velocity)
     else:
         qdot = np.zeros(robot.model.n)
     norm = float(np.linalg.norm(planned))

@@ -14,6 +14,7 @@ import json
 import os
 import platform
 import sys
+import textwrap
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import partial
@@ -95,7 +96,7 @@ def plot(spec, table, path: Path) -> None:
         err = [[100 * (row[r]['p'] - row[r]['ci'][0]) for r in RATES],
                [100 * (row[r]['ci'][1] - row[r]['p']) for r in RATES]]
         ax.bar(x, p, width, yerr=err, capsize=3, label=method)
-    ax.set_xticks([i + 0.4 - width / 2 for i in range(len(RATES))], list(RATES))
+    ax.set_xticks([i + 0.4 - width / 2 for i in range(len(RATES))], [textwrap.fill(r, 16) for r in RATES])
     ax.set_ylabel('% of tasks (Wilson 95% interval)')
     ax.set_ylim(0, 105)
     ax.set_title(f'{spec.name}: {spec.tasks} random tasks')

@@ -64,7 +64,7 @@ def arm_parameters(scenario) -> dict:
     robot = scenario.robot
     if robot is None or scenario.controller.space != 'joint':
         return {}
-    xyz, rpy_deg = xyz_rpy_deg_from_transform(robot.hand_eye)
+    xyz, rpy_deg = xyz_rpy_deg_from_transform(robot.controller_hand_eye)   # the controller's belief
     return {'space': 'joint', 'robot_description_file': robot.model_path, 'base_link': robot.base_link,
             'tip_link': robot.tip_link, 'hand_eye': [float(v) for v in np.concatenate((xyz, rpy_deg))],
             'joint_limit_margin': scenario.parameters['joint_limit_margin']}

@@ -88,9 +88,10 @@ def program_cvxpy(structure, tick):
         hi, lo = s_hi - nu[0] - t.s, t.s - nu[1] - s_lo
         shift = P @ t.D / sigma if s.robust else 0.0
         worst = t.R @ y if s.robust else 0.0
-        # a coordinate already outside in the worst case may not move further out
-        constraints += [P @ delta + worst <= np.maximum(hi / sigma, shift),
-                        -(P @ delta) + worst <= np.maximum(lo / sigma, -shift)]
+        pending = t.R @ np.abs(t.D) / sigma if s.robust else 0.0
+        # a coordinate already outside in the worst case (after the pending motion) may not move further out
+        constraints += [P @ delta + worst <= np.maximum(hi / sigma, shift + pending),
+                        -(P @ delta) + worst <= np.maximum(lo / sigma, -shift + pending)]
     rows = list(s.twist_rows)
     if rows:                                                                              # (3.23)
         nt = len(rows)

@@ -136,8 +136,10 @@ def expected_rows(program, tick, z):
         cap = VISIBILITY_CAP / t.w + ((np.abs(P) + t.R) @ np.abs(t.D) / sigma if s.robust else 0.0)
         theta = (0.0, 0.0) if t.tighten is None else (t.tighten[0] / sigma, t.tighten[1] / sigma)
         nu = np.broadcast_to(t.noise_px, (2, len(t.s)))
-        hi = np.minimum(np.maximum((s_hi - nu[0] - t.s - shift) / sigma, 0.0) - theta[0], cap)
-        lo = np.minimum(np.maximum((t.s - nu[1] - s_lo + shift) / sigma, 0.0) - theta[1], cap)
+        RD = t.R @ np.abs(t.D) if s.robust else 0.0      # the worst case of the pending motion alone
+        hi = np.maximum((s_hi - nu[0] - t.s - shift - RD) / sigma, 0.0) + RD / sigma
+        lo = np.maximum((t.s - nu[1] - s_lo + shift - RD) / sigma, 0.0) + RD / sigma
+        hi, lo = np.minimum(hi - theta[0], cap), np.minimum(lo - theta[1], cap)
         out['visibility'] = np.concatenate((hi - t.L @ d - worst, lo + t.L @ d - worst))
     if s.twist_rows:
         v, nt = (T @ x)[list(s.twist_rows)], len(s.twist_rows)

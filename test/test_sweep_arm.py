@@ -20,11 +20,12 @@ SHIPPED = ROOT / 'config' / 'sweeps' / 'a255_robust_1000.yaml'
 TASKS = 20
 
 
-def _spec_file(tmp_path, edit=lambda data: None, name='arm.yaml') -> Path:
-    """The shipped arm spec with its nominal method only (robust joint-space SOCO is the controller's
-    side of #15 part 3), the base made absolute, then `edit`ed."""
+def _spec_file(tmp_path, edit=lambda data: None, name='arm.yaml', robust=False) -> Path:
+    """The shipped arm spec with its nominal method only (or both, `robust`), the base made absolute,
+    then `edit`ed."""
     data = yaml.safe_load(SHIPPED.read_text())
-    data['methods'] = {'nominal': data['methods']['nominal']}
+    if not robust:
+        data['methods'] = {'nominal': data['methods']['nominal']}
     data['base'] = str((SHIPPED.parent / data['base']).resolve())
     edit(data)
     path = tmp_path / name
@@ -120,3 +121,14 @@ def test_the_arm_sweep_runs_and_its_table_has_the_continuous_margin_and_the_time
     table = (tmp_path / 'out' / 'a255_robust_1000.md').read_text()
     assert 'continuous margin >= -0.01 px' in table and 'time to goal median / p95 (s)' in table
     assert '| nominal |' in table
+
+
+def test_robust_joint_space_converges_inside_the_bounds_on_the_arm_tasks(tmp_path):
+    """Robust joint-space SOCO on the shipped spec's first 6 tasks, every drawn error within its bounds:
+    converged, and the continuous margin of the true points (10 samples per tick) >= -0.01 px."""
+    path = _spec_file(tmp_path, robust=True)
+    assert sweep_cli.main([str(path), '--tasks', '6', '--workers', '1', '--out', str(tmp_path / 'out')]) == 0
+    data = json.loads((tmp_path / 'out' / 'a255_robust_1000.json').read_text())
+    runs = [task['runs']['robust'] for task in data['tasks']]
+    assert all(r['status'] == 'converged' for r in runs), [r['status'] for r in runs]
+    assert min(r['min_bounds_margin_px'] for r in runs) >= CONTINUOUS_SLACK_PX

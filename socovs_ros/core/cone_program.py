@@ -334,7 +334,8 @@ def error_displacement(s: Structure, c: dict) -> Optional[Rows]:
 def visibility(s: Structure, c: dict) -> Optional[Rows]:
     """(3.22): s_lo + ν + θ_lo ≤ s + L (D + d) ∓ R y ≤ s_hi - ν - θ_hi (nominal: ν = 0, D = 0, no R y; θ
     the tick's tightening, 0 unless core.visibility asks); a coordinate already outside has that bound
-    relaxed to where it is (it may not move further out; tightened, it must move in by θ)."""
+    relaxed to where it is, after the pending motion in the worst case (it may not move further out;
+    tightened, it must move in by θ)."""
     if s.image_bounds is None:
         return None
     k2, x = 2 * s.n_points, c['x']
@@ -350,15 +351,19 @@ def visibility(s: Structure, c: dict) -> Optional[Rows]:
         hi, lo = b[:k2], b[k2:]
         image_slack(s_lo, s_hi, t.s, t.noise_px, hi, lo)
         cap = VISIBILITY_CAP / t.w
+        floor = 0.0
         if s.robust:
             A[:k2, c['y']] = A[k2:, c['y']] = t.R
             LD = t.LH @ t.D / t.dt
             hi -= LD
             lo += LD
             cap = np.tile(cap + (np.abs(t.LH) / t.dt + t.R) @ np.abs(t.D) / t.sigma, 2)
+            floor = np.tile(t.R @ np.abs(t.D), 2)       # where the pending motion alone takes it
+        b -= floor
         np.multiply(b, 1.0 / t.sigma, out=b)
         t.relaxed = int(np.count_nonzero(b < 0.0)) if s.robust else 0
         np.maximum(b, 0.0, out=b)
+        b += floor / t.sigma
         if t.tighten is not None:     # from the relaxed bound: the point must move in by θ
             hi -= t.tighten[0] / t.sigma
             lo -= t.tighten[1] / t.sigma

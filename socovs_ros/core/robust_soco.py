@@ -51,7 +51,7 @@ import math
 import numpy as np
 
 from socovs_ros.core.cone_program import ConeProgram, Structure, Tick, image_slack
-from socovs_ros.core.controllers import ControlFailure
+from socovs_ros.core.controllers import ControlFailure, inside_box
 from socovs_ros.core.errors import ConfigError
 from socovs_ros.core.pose import se3_exp
 from socovs_ros.core.soco import JOINT_RATE_EPSILON, SocoController
@@ -75,24 +75,19 @@ NOMINAL_RETRY = 8
 HISTORY = 64
 
 
-def admits(structure: Structure, twist, delta, tick: Tick) -> bool:
-    """Whether a twist and the displacement δ = D + d it ends at (camera space, on the free axes) meet the
-    robust (3.22) and (3.23) exactly as the program states them, unscaled (no coordinate may be outside
-    in the worst case; the velocity box is the tick's twist_bounds = [hi; -lo] of the structure's
-    twist_rows)."""
-    if structure.image_bounds is not None:
-        slack_hi, slack_lo = image_slack(*structure.image_limits(), tick.s, tick.noise_px)
-        if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
-            return False
-        if tick.tighten is not None:
-            slack_hi, slack_lo = slack_hi - tick.tighten[0], slack_lo - tick.tighten[1]
-        moved, worst = tick.L[:, list(structure.free)] @ delta, tick.R @ np.abs(delta)
-        if np.any(moved + worst > slack_hi) or np.any(worst - moved > slack_lo):
-            return False
-    if not structure.twist_rows:
+def admits(structure: Structure, P: np.ndarray, delta, tick: Tick) -> bool:
+    """Whether the displacement δ = D + d a command ends at (in its own coordinates, P the pixel map of
+    them) meets the robust (3.22) exactly as the program states it, unscaled (no coordinate may be
+    outside in the worst case)."""
+    if structure.image_bounds is None:
         return True
-    v = np.asarray(twist)[list(structure.twist_rows)]
-    return bool(np.all(np.concatenate((v, -v)) <= tick.twist_bounds))
+    slack_hi, slack_lo = image_slack(*structure.image_limits(), tick.s, tick.noise_px)
+    if slack_hi.min() < 0.0 or slack_lo.min() < 0.0:
+        return False
+    if tick.tighten is not None:
+        slack_hi, slack_lo = slack_hi - tick.tighten[0], slack_lo - tick.tighten[1]
+    moved, worst = P @ delta, tick.R @ np.abs(delta)
+    return not (np.any(moved + worst > slack_hi) or np.any(worst - moved > slack_lo))
 
 
 def stretch_to_robust_cone(E: np.ndarray, a: np.ndarray, b: float, bound: float):
@@ -348,7 +343,7 @@ class RobustSocoController(SocoController):
         decrease inside all of them."""
         self._rate = self.config.error_reduction_rate
         if not self._nominal_model():
-            return self._robust_joint_velocity(features, depths, pose, J, sv, lower, upper)
+            return self._robust_joint_velocity(features, depths, pose, q, J, sv, lower, upper)
         try:
             return super()._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
         except ControlFailure as exc:
@@ -361,7 +356,7 @@ class RobustSocoController(SocoController):
         tick = self._joint_tick(data, J, sv, lower, upper)
         return self._reduced(self._rated, tick, 0, failure)
 
-    def _robust_joint_velocity(self, features, depths, pose, J, sv, lower, upper):
+    def _robust_joint_velocity(self, features, depths, pose, q, J, sv, lower, upper):
         """(q̇, iterations): the robust boxed program on q̇ (the uncertainty bounds, the hand-eye and joint
         errors, the latency bound), its reduced phase when λ is infeasible."""
         data = self._tick_data(features, depths, pose)
@@ -378,15 +373,18 @@ class RobustSocoController(SocoController):
                 'robust SOCO')
         tick = self._joint_tick(data[:3] + (L,) + data[4:], J, sv, lower, upper, R=R, D=D, noise_px=noise,
                                 GR=GR)
-        try:
-            qdot, iterations = self._robust_joint.solve(tick)
-            self._relaxed = tick.relaxed
+        qdot, iterations = self._stretched_joint(features, depths, pose, q, J, sv, lower, upper, tick)
+        if qdot is not None:
             return qdot, iterations
+        try:
+            qdot, more = self._robust_joint.solve(tick)
+            self._relaxed = tick.relaxed
+            return qdot, iterations + more
         except ControlFailure as exc:
             if exc.status != 'infeasible':
                 raise
             failure = self._joint_limit_failure(exc, lower, upper) or exc
-        return self._reduced(self._robust_joint, tick, 0, failure)
+        return self._reduced(self._robust_joint, tick, iterations, failure)
 
     def _stretched_nominal(self, features, depths, L_nominal, tick):
         """(twist, iterations) of nominal SOCO's direction stretched to the robust (3.17), when it meets
@@ -396,13 +394,41 @@ class RobustSocoController(SocoController):
                                                     tick.s, tick.sigma, tick.degenerate)
         except ControlFailure:   # infeasible or unsolved under the nominal model: the robust program decides
             return None, 0
-        twist, t, w = np.asarray(twist), tick, tick.w
-        d = twist * t.dt
-        d_x = np.abs(d[self._free])
-        worst = w * (t.R @ d_x) if t.GR is None else np.concatenate((t.GR @ d_x, w * (t.R @ d_x)))
-        kappa = stretch_to_robust_cone(np.concatenate((t.e_c, w * t.e_s)),
-                                       np.concatenate((t.G @ d, w * (t.L @ d))),
-                                       float(np.linalg.norm(worst)), t.lam * t.sigma)
-        if kappa is None or not admits(self._robust.structure, kappa * twist, t.D + kappa * d[self._free], t):
+        twist = np.asarray(twist)
+        kappa = _stretch(tick, twist * tick.dt, twist[self._free] * tick.dt)
+        if kappa is None or not admits(self._robust.structure, tick.L[:, self._free],
+                                       tick.D + kappa * tick.dt * twist[self._free], tick):
+            return None, iterations
+        rows = list(self._robust.structure.twist_rows)
+        v = kappa * twist[rows]
+        if rows and not np.all(np.concatenate((v, -v)) <= tick.twist_bounds):
             return None, iterations
         return (kappa * twist).tolist(), iterations
+
+    def _stretched_joint(self, features, depths, pose, q, J, sv, lower, upper, tick):
+        """(q̇, iterations) of nominal joint-space SOCO's q̇ stretched to the robust (3.17), when it meets
+        every robust row, the joint box and the camera velocity box; (None, iterations spent) if not."""
+        try:
+            qdot, iterations = super()._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
+        except ControlFailure:
+            return None, 0
+        qdot = np.asarray(qdot, dtype=float)
+        kappa = _stretch(tick, tick.dt * (J @ qdot), tick.dt * qdot)
+        if kappa is None:
+            return None, iterations
+        qdot = kappa * qdot
+        if not (admits(self._robust_joint.structure, tick.L @ J, tick.D + tick.dt * qdot, tick)
+                and inside_box(qdot.tolist(), lower, upper)
+                and (not self._twist_rows.size or inside_box((J @ qdot).tolist(), *self._box))):
+            return None, iterations
+        return qdot.tolist(), iterations
+
+
+def _stretch(tick: Tick, d: np.ndarray, d_x: np.ndarray):
+    """κ of `stretch_to_robust_cone` for a command whose twist displacement is d and whose displacement in
+    its own coordinates is d_x (None when no κ ≥ 1 meets the robust (3.17))."""
+    w, d_x = tick.w, np.abs(d_x)
+    worst = w * (tick.R @ d_x) if tick.GR is None else np.concatenate((tick.GR @ d_x, w * (tick.R @ d_x)))
+    return stretch_to_robust_cone(np.concatenate((tick.e_c, w * tick.e_s)),
+                                  np.concatenate((tick.G @ d, w * (tick.L @ d))),
+                                  float(np.linalg.norm(worst)), tick.lam * tick.sigma)

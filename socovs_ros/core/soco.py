@@ -90,10 +90,11 @@ class SocoController(VisualServoController):
         self._box_bound = False               # the last joint-space tick needed the box rows
         self._tighten, self._kappa = None, 1.0     # core.visibility's (3.22) tightening, its scale-down
         self._remainder = None                     # the last command's remainder bound (px)
+        self._data = None                          # (features, _tick_data) of this compute()
         super().__init__(config, camera, robot)
 
     def compute(self, m: ServoMeasurement) -> ControlOutput:
-        self._kappa = 1.0
+        self._kappa, self._data = 1.0, None
         out = super().compute(m)
         if self._kappa < 1.0 and out.status == ControlStatus.OK:
             out.reason = '; '.join(filter(None, (out.reason, self.scaled_note())))
@@ -357,7 +358,16 @@ class SocoController(VisualServoController):
                                      rate=rate, rate_epsilon=JOINT_RATE_EPSILON if rate else 1.0))
 
     def _tick_data(self, features, depths, pose):
-        """(e_c, e_s, G_c, L, s, σ, degenerate) of a measurement; None at the goal (σ ≈ 0)."""
+        """(e_c, e_s, G_c, L, s, σ, degenerate) of a measurement; None at the goal (σ ≈ 0). Computed once
+        per compute(): a second call on the same features returns the first's."""
+        if self._data is not None and self._data[0] is features:
+            return self._data[1]
+        data = self._measured_data(features, depths, pose)
+        self._data = (features, data)
+        return data
+
+    def _measured_data(self, features, depths, pose):
+        """`_tick_data` itself."""
         config = self.config
         s = features.reshape(-1)
         e_s = s - self._goal_s

@@ -227,15 +227,12 @@ class VisualServoController:
         """joint_drift plus a lagging drive's motion still to come (δ times the largest of the last
         commands towards each limit, module docstring) and the error of the measured joints
         (config.uncertainty.joint_rad) either way."""
-        lag, error = self.config.drive_lag_s, self._joint_error
-        if (lag <= 0.0 or not self._sent) and not error:
+        lag, error = self.config.drive_lag_s if self._sent else 0.0, self._joint_error
+        if lag <= 0.0 and not error:
             return self.joint_drift
         low, high = (np.zeros(self.robot.n),) * 2 if self.joint_drift is None else self.joint_drift
-        if lag > 0.0 and self._sent:
-            sent = np.array(self._sent)
-            low = low + lag * np.minimum(sent.min(axis=0), 0.0)
-            high = high + lag * np.maximum(sent.max(axis=0), 0.0)
-        return low - error, high + error
+        sent = lag * (np.array(self._sent) if lag > 0.0 else np.zeros((1, self.robot.n)))
+        return low + np.minimum(sent.min(axis=0), 0) - error, high + np.maximum(sent.max(axis=0), 0) + error
 
     def _check_space(self, config: ControllerConfig) -> ControllerConfig:
         if config.space == 'joint' and self.robot is None:

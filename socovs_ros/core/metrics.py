@@ -1,13 +1,20 @@
-"""Run metrics computed from a Trajectory alone, so simulated and ROS-recorded runs compare alike."""
+"""Run metrics computed from a Trajectory (and, with an arm, its joints) alone, so that simulated and
+ROS-recorded runs compare alike."""
+from typing import Optional
+
 import numpy as np
 
 from socovs_ros.core.pose import theta_u
+from socovs_ros.core.robot import joint_margins
 from socovs_ros.core.trajectory import Trajectory
 
 METRIC_KEYS = ('final_feature_error_px', 'final_position_error_m', 'final_rotation_error_deg',
                'camera_path_m', 'camera_straight_m', 'feature_path_px_mean', 'feature_straight_px_mean',
                'max_retreat_m', 'min_image_margin_px', 'visibility_violated', 'max_linear_speed',
                'max_angular_speed')
+#: an executed twist violates the error cone (3.17) when its ratio exceeds λ by more than this (the
+#: solver's own tolerance on SOCO's planned twist is about 1e-7)
+CONE_SLACK = 1e-5
 
 
 def feature_errors_px(trajectory: Trajectory) -> np.ndarray:
@@ -75,3 +82,30 @@ def acceleration_ratio(commands, dt: float, a_max) -> float:
         return 0.0
     steps = np.abs(np.diff(commands, axis=0, prepend=np.zeros((1, commands.shape[1]))))
     return float(np.max(steps / (dt * np.asarray(a_max, dtype=float))))
+
+
+def joint_metrics(robot, positions: np.ndarray, velocities: np.ndarray, mismatches, cone_excess,
+                  motion: Optional[dict] = None) -> dict:
+    """The joint and executed-motion metrics of a run with a robot (core.simulator's module docstring);
+    `motion` (the simulator's): the sampled executed joints, the commands, their Δt, the acceleration limits
+    and the executed |Δq̇|/h of every sample."""
+    margins = joint_margins(robot, positions)
+    cone = np.array(cone_excess)
+    metrics = {'min_joint_margin': float(margins.min()),
+               'joint_limits_violated': bool(margins.min() < 0.0),
+               'max_joint_speed_ratio': float(np.max(np.abs(velocities) / robot.velocity)),
+               'max_twist_mismatch': float(max(mismatches, default=0.0)),
+               'error_cone_violations': int(np.sum(cone > CONE_SLACK)) if cone.size else None,
+               'max_error_cone_excess': float(cone.max()) if cone.size else None}
+    if motion is not None:
+        sampled = float(joint_margins(robot, np.array(motion['sampled'] or positions)).min())
+        metrics.update(min_joint_margin=min(metrics['min_joint_margin'], sampled), joint_limits_violated=bool(
+            min(metrics['min_joint_margin'], sampled) < 0.0))
+        a_max = np.array(motion['acceleration'])
+        limited = bool(np.isfinite(a_max).any())
+        metrics['max_joint_acceleration_ratio'] = acceleration_ratio(
+            motion['commands'], motion['dt'], a_max) if limited else None
+        changes = np.array(motion['changes']).reshape(-1, a_max.size)
+        metrics['max_executed_acceleration_ratio'] = float(np.max(changes / a_max, initial=0.0)) \
+            if limited else None
+    return metrics

@@ -1,31 +1,39 @@
-"""Robust SOCO (issue #9): eqs. (3.16)-(3.23) held for every error within `core.uncertainty.Uncertainty`.
+"""Robust SOCO (issues #9, #15.3): eqs. (3.16)-(3.23) held for every error within core.uncertainty's bounds.
 
-One tick solves, for x (the twist is v = T x, T the 6 x m twist map: the free axes, or later J(q)),
-with d = Δt T x the displacement this command causes and D the displacement of the commands still
-pending when it starts (the latency model of core.uncertainty.delay_pieces), one cone program:
+Size: one controller; camera and joint space share its model terms, latency, phases and stretched nominal
+direction, and only differ in the map T, so splitting them would write those twice.
+
+One tick solves, for the command x (the twist is v = T x, T the 6 x m map: the free axes in camera
+space, J(q) in joint space, x = q̇), with d = Δt T x the displacement this command causes and D (in x's
+coordinates) the displacement of the commands still pending when it starts (the latency model of
+core.uncertainty.delay_pieces, at the latency bound), one cone program:
 
     min  α τ_c + τ_s                                                                   (3.16)
-    s.t. ‖[e_c + G d ; w (e_s + L̂ d)]‖ + w t_r ≤ (λ + ρ) σ                             (3.17) robust
-         ‖R y_e‖ ≤ t_r,  -y_e ≤ d ≤ y_e                         (the worst L error in (3.17))
+    s.t. ‖[e_c + G d ; w (e_s + L̂ d)]‖ + t_r ≤ (λ + ρ) σ                               (3.17) robust
+         ‖[G_R; w R] y_e‖ ≤ t_r,  -y_e ≤ Δt x ≤ y_e              (the worst model error in (3.17))
          ‖A_{e_c} G d‖ ≤ τ_c,   ‖A_{e_s} L̂ d‖ ≤ τ_s                                     (3.20), (3.21)
-         L̂_i (D + d) + R_i y ≤ s_hi,i - s_i - noise_px                                (3.22) robust
-         -L̂_i (D + d) + R_i y ≤ s_i - s_lo,i - noise_px,  -y ≤ D + d ≤ y
-         v_lo ≤ T x ≤ v_hi                                                             (3.23)
+         P_i (D + Δt x) + R_i y ≤ s_hi,i - s_i - ν_hi,i                                (3.22) robust
+         -P_i (D + Δt x) + R_i y ≤ s_i - s_lo,i - ν_lo,i,  -y ≤ D + Δt x ≤ y
+         v_lo ≤ T x ≤ v_hi (camera), the joint box and the camera velocity rows (joint) (3.23)
          0 ≤ ρ ≤ 1 - λ
 
-L̂ ± R is the interval hull of the true pixel interaction matrix (core.uncertainty.interaction_bounds):
-a row with interval entries gives, for a displacement δ, L_true,i δ ≤ L̂_i δ + R_i |δ| exactly over the
-box, hence the ℓ1 terms R_i y with y ≥ |D + d|; in (3.17) ‖(L_true - L̂) d‖ ≤ ‖R |d|‖ ≤ ‖R y_e‖ gives
-the second-order cone (without latency D = 0 and y_e is y). Bounding |d| by y + |D| instead would
-make (3.17) depend on the previous command and, measured, makes the loop chatter. The derivations and the
-bound each constraint guarantees are in docs/robustness.md.
+P = L̂ T is the pixel map of the command, L̂ the centre of the interval hull of the true interaction
+matrix (core.uncertainty.interaction_bounds), R ≥ |P_true - P| its radius with what the arm adds (a
+hand-eye error, the measured joints' error: core.uncertainty.command_radius) and G_R the same for the
+pose (the true twist is not the planned one): for a displacement δ a row gives P_true,i δ ≤ P_i δ + R_i |δ|
+over the whole hull, hence the ℓ1 terms R_i y with y ≥ |D + Δt x|; in (3.17) the error of [G d; w L̂ d]
+is at most ‖[G_R; w R] |Δt x|‖ ≤ t_r (without latency D = 0 and y_e is y). ν is the noise bound plus,
+per coordinate and side, what a latency shorter than the bound leaves pending (`pending_range`). Bounding
+|d| by y + |D| instead would make (3.17) depend on the previous command and, measured, makes the loop
+chatter. The derivations and the bound each constraint guarantees are in docs/robustness.md.
 
 The nominal direction first: each tick starts with nominal SOCO's own program (core.soco, on the believed
 L), whose displacement d_n is optimal for (3.16) under the nominal (3.17). The robust (3.17) for κ d_n,
-‖E + κ a‖ + κ b ≤ λσ with a = [G d_n; w L̂ d_n] and b = w ‖R |d_n|‖, is a scalar quadratic in κ
+‖E + κ a‖ + κ b ≤ λσ with a = [G d_n; w L̂ d_n] and b = ‖[G_R; w R] |x_n Δt|‖, is a scalar quadratic in κ
 (`stretch_to_robust_cone`): the smallest κ ≥ 1 that meets it takes the same direction further, until the
 worst-case error decreases at λ. When κ d_n also passes the robust (3.22) (with D) and (3.23), exactly
-as the program states them (`admits`), it is the tick's command: every robust
+as the program states them (`admits`; in joint space the joint box too), it is the tick's command: every
+robust
 constraint holds for it, and it keeps nominal SOCO's path (the direction field is the same; only the
 step is longer). Otherwise the robust program below is solved. The nominal direction is not tried
 while the last robust solution has a visibility or velocity row active (the border, the limits), nor
@@ -38,7 +46,8 @@ decrease feasible inside the limits (velocity, visibility): the tick is 'ok' wit
 achieved λ + ρ. When even ρ = 1 - λ (no decrease) is infeasible, or Clarabel fails, the tick is
 'infeasible' / 'solver_failed'. The visibility rows are in both phases: no fallback drops them. Nominal
 SOCO (no uncertainty, no latency) runs core.soco's program and only its 'infeasible' ticks come here,
-with R = 0 and D = 0.
+with R = 0 and D = 0. In joint space the same: nominal SOCO's joint-space tick when the model is exact
+and there is no latency; otherwise nominal SOCO's q̇ stretched, else the robust program on q̇.
 
 The program is core.cone_program's with `robust` and `rate` (its rows `interaction_error`,
 `displacement`, `error_displacement`, the robust terms of `error_reduction` and `visibility`). Scaling
@@ -120,9 +129,10 @@ class RobustSocoController(SocoController):
     """SOCO with the uncertainty bounds of config.uncertainty (None or all zero: nominal SOCO), and the
     fastest feasible decrease instead of 'infeasible' (see the module docstring). `method: soco` builds it.
 
-    The node's API: `set_latency(seconds)` per tick (e.g. the measured feature age plus the command's
-    delay); every `compute()` remembers the twist it returned, the commands still pending over the
-    latency (core.uncertainty.delay_pieces, each assumed to act Δt). The output says `reduced_rate`
+    The node's API: `set_latency(seconds)` per tick (the bound of the latency: the measured feature age
+    plus the command's delay); every `compute()` remembers the command it returned (the twist, or q̇ in
+    joint space), the commands still pending over the latency (core.uncertainty.delay_pieces, each
+    assumed to act Δt). The output says `reduced_rate`
     and `achieved_rate` (λ + ρ), and names relaxed visibility rows in `reason`.
     """
 

@@ -30,8 +30,8 @@ MoveIt Servo would. A joint that passes its
 range stops the run with 'joint_limit'. The metrics add min_joint_margin (signed, rad or m; negative:
 violated), joint_limits_violated, max_joint_speed_ratio (largest |q̇|/limit), max_twist_mismatch (largest
 ‖planned - executed‖/‖planned‖ of the camera twist) and, for SOCO, the error cone (3.17) of the
-EXECUTED twist in the controller's own linear model: error_cone_violations (ticks above λ + CONE_SLACK)
-and max_error_cone_excess (largest ratio - λ).
+EXECUTED twist in the controller's own linear model: error_cone_violations (ticks above λ +
+core.metrics.CONE_SLACK) and max_error_cone_excess (largest ratio - λ).
 """
 import enum
 import math
@@ -42,7 +42,7 @@ import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.joint_limits import acceleration_vector
-from socovs_ros.core.metrics import (acceleration_ratio, image_margins_px, past_bounds_px, pose_errors,
+from socovs_ros.core.metrics import (image_margins_px, joint_metrics, past_bounds_px, pose_errors,
                                      trajectory_metrics)
 from socovs_ros.core.pose import integrate_twist, invert_transform, points_in_frame
 from socovs_ros.core.robot import damped_least_squares, joint_margins, scale_into_box
@@ -82,9 +82,6 @@ CONVERGED_HOLD_TICKS = 20
 #: the true image points are sampled this many times inside every tick of executed motion
 #: (min_bounds_margin_px: the continuous margin, not only the ticks' ends)
 MARGIN_SAMPLES = 10
-#: an executed twist violates the error cone (3.17) when its ratio exceeds λ by more than this (the
-#: solver's own tolerance on SOCO's planned twist is about 1e-7)
-CONE_SLACK = 1e-5
 
 #: (points_px, target_points, camera, previous T_camera_target) -> PoseEstimate or None
 PoseEstimator = Callable
@@ -377,33 +374,6 @@ def _arm_command(robot, q, planned, qdot, mismatches) -> np.ndarray:
     if norm > 0.0:
         mismatches.append(float(np.linalg.norm(planned - J @ qdot)) / norm)
     return qdot
-
-
-def joint_metrics(robot, positions: np.ndarray, velocities: np.ndarray, mismatches, cone_excess,
-                  motion: Optional[dict] = None) -> dict:
-    """The joint and executed-motion metrics of a run with a robot (see the module docstring); `motion`
-    (the simulator's): the sampled executed joints, the commands, their Δt, the acceleration limits and the
-    executed |Δq̇|/h of every sample."""
-    margins = joint_margins(robot, positions)
-    cone = np.array(cone_excess)
-    metrics = {'min_joint_margin': float(margins.min()),
-               'joint_limits_violated': bool(margins.min() < 0.0),
-               'max_joint_speed_ratio': float(np.max(np.abs(velocities) / robot.velocity)),
-               'max_twist_mismatch': float(max(mismatches, default=0.0)),
-               'error_cone_violations': int(np.sum(cone > CONE_SLACK)) if cone.size else None,
-               'max_error_cone_excess': float(cone.max()) if cone.size else None}
-    if motion is not None:
-        sampled = float(joint_margins(robot, np.array(motion['sampled'] or positions)).min())
-        metrics.update(min_joint_margin=min(metrics['min_joint_margin'], sampled), joint_limits_violated=bool(
-            min(metrics['min_joint_margin'], sampled) < 0.0))
-        a_max = np.array(motion['acceleration'])
-        limited = bool(np.isfinite(a_max).any())
-        metrics['max_joint_acceleration_ratio'] = acceleration_ratio(
-            motion['commands'], motion['dt'], a_max) if limited else None
-        changes = np.array(motion['changes']).reshape(-1, a_max.size)
-        metrics['max_executed_acceleration_ratio'] = float(np.max(changes / a_max, initial=0.0)) \
-            if limited else None
-    return metrics
 
 
 def _pose_failure(estimate) -> str:

@@ -273,7 +273,7 @@ def joint_summary(recorder: LoopRecorder, robot, start: float = -np.inf) -> dict
     """socovs-sim's joint metrics of the EXECUTED joint states from `start` on: min_joint_margin (signed,
     rad or m; negative: outside the range), joint_limits_violated, max_joint_speed_ratio (|q̇|/limit),
     and how many joint states and joint commands were received."""
-    from socovs_ros.core.simulator import joint_metrics
+    from socovs_ros.core.metrics import joint_metrics
     q, qdot = executed_joints(recorder, robot, start=start)
     metrics = joint_metrics(robot, q, qdot, [], [])
     keys = ('min_joint_margin', 'joint_limits_violated', 'max_joint_speed_ratio')

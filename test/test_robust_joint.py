@@ -13,7 +13,8 @@ from socovs_ros.core.methods import make_controller
 from socovs_ros.core.pose import points_in_frame, se3_exp
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.core.servo import ServoGoal, ServoMeasurement
-from socovs_ros.core.uncertainty import Uncertainty, jacobian_radius, twist_map_radius
+from socovs_ros.core.uncertainty import (Uncertainty, delay_pieces, jacobian_radius, pending_range,
+                                         twist_map_radius)
 from socovs_ros.core.visibility import joint_reach
 from socovs_ros.tools.sim_cli import simulate
 
@@ -58,6 +59,26 @@ def test_the_twist_map_radius_contains_the_true_camera_twist_of_the_arm():
         worst = max(worst, np.linalg.norm(gap[:3]) / bound[0], np.linalg.norm(gap[3:]) / bound[1])
     assert worst <= 1.0 + 1e-6, worst
     assert worst > 0.05, f'the bound is loose beyond use: at most {worst:.3f} of it is reached'
+
+
+def test_pending_range_covers_every_latency_up_to_the_bound():
+    """D(ℓ) by the plant's own delay model (delay_pieces) on a fine grid of ℓ in [0, bound]: every one lies
+    in D + the rows' hull, the rows are attained, and D is D(bound)."""
+    rng, dt = np.random.default_rng(5), 0.1
+    history = [rng.normal(size=3) for _ in range(6)]
+    k = len(history)
+
+    def pending(latency):
+        return sum((history[j] * s for j, s in delay_pieces(k, latency, dt, 0.0, latency) if 0 <= j < k),
+                   np.zeros(3))
+    for bound in (0.0, 0.04, 0.1, 0.27):
+        D, rows = pending_range(history, bound, dt, 3)
+        assert np.allclose(D, pending(bound))
+        latencies = np.union1d(np.linspace(0.0, bound, 101), np.arange(0.0, bound, dt))   # with the corners
+        grid = np.array([pending(ell) - D for ell in latencies])
+        lo, hi = np.minimum(rows.min(axis=0), 0.0), np.maximum(rows.max(axis=0), 0.0)
+        assert np.all(grid >= lo - 1e-12) and np.all(grid <= hi + 1e-12)
+        assert np.allclose(grid.min(axis=0), lo) and np.allclose(grid.max(axis=0), hi)
 
 
 def _view(scenario, T_target_camera):

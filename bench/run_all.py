@@ -1,4 +1,5 @@
 """Run every benchmark module and print its Markdown report (`make bench`)."""
+import argparse
 import importlib
 import os
 import platform
@@ -16,16 +17,21 @@ def machine_description() -> str:
 
 def main() -> int:
     """`python -m bench.run_all [--out FILE] [MODULE ...]`: every report (or the named ones) on stdout, and
-    with --out into FILE too (`make bench` writes docs/benchmarks.md)."""
-    args = sys.argv[1:]
-    out = None
-    if args[:1] == ['--out']:
-        out, args = args[1], args[2:]
+    with --out into FILE too (`make bench` writes docs/benchmarks.md). An unknown module: one line, exit 2."""
+    parser = argparse.ArgumentParser(prog='python -m bench.run_all', description=main.__doc__)
+    parser.add_argument('--out', help='also write the reports into this Markdown file')
+    parser.add_argument('modules', nargs='*', metavar='MODULE', help=f'benchmark modules (default: all: '
+                        f'{", ".join(MODULES)})')
+    args = parser.parse_args()
+    unknown = [name for name in args.modules if name not in MODULES]
+    if unknown:
+        parser.error(f'unknown benchmark module {unknown[0]} (expected one of {", ".join(MODULES)})')
+    out, names = args.out, args.modules
     load = os.getloadavg()[0]
     text = [f'# socovs_ros benchmarks\n\nMachine: {machine_description()}\n']
     print(text[0])
     failed = False
-    for name in args or MODULES:
+    for name in names or MODULES:
         module = importlib.import_module(name)
         report, ok = module.run()
         print(report)

@@ -233,9 +233,11 @@ def error_reduction(s: Structure, c: dict) -> Rows:
         b[0], b[1] = t.lam, -W[0, 0] / t.sigma
         if s.rate:
             A[0, c['rho']] = -1.0 if t.reduced else 0.0
+
+    def constant(A):
         if s.robust:
             A[0, c['t_r']] = 1.0
-    return Rows('error_reduction', SOC, 1 + r1, terms, fill)
+    return Rows('error_reduction', SOC, 1 + r1, terms, fill, constant)
 
 
 def _line_distance(name: str, c: dict, tau: str, matrix: str, m: int, degenerate: int) -> Rows:
@@ -309,9 +311,10 @@ def _abs_bound(name: str, s: Structure, c: dict, bound: str, pending: bool) -> R
     """±(D/σ + Δt x) ≤ y (pending) or ±Δt x ≤ y_e: the 2m rows of an ℓ1 bound on the displacement."""
     m, x, y, eye = s.m, c['x'], c[bound], np.eye(s.m, dtype=bool)
     terms = [Term('x', 0, eye), Term('x', m, eye), Term(bound, 0, eye), Term(bound, m, eye)]
+    rows, cols = np.arange(m), np.arange(x.start, x.stop)
 
     def fill(A, b, t):
-        A[:m, x], A[m:, x] = t.dt * np.eye(m), -t.dt * np.eye(m)
+        A[rows, cols], A[m + rows, cols] = t.dt, -t.dt
         if pending:
             np.multiply(t.D, -1.0 / t.sigma, out=b[:m])
             np.negative(b[:m], out=b[m:])

@@ -32,13 +32,12 @@ L), whose displacement d_n is optimal for (3.16) under the nominal (3.17). The r
 ‖E + κ a‖ + κ b ≤ λσ with a = [G d_n; w L̂ d_n] and b = ‖[G_R; w R] |x_n Δt|‖, is a scalar quadratic in κ
 (`stretch_to_robust_cone`): the smallest κ ≥ 1 that meets it takes the same direction further, until the
 worst-case error decreases at λ. When κ d_n also passes the robust (3.22) (with D) and (3.23), exactly
-as the program states them (`admits`; in joint space the joint box too), it is the tick's command: every
-robust
-constraint holds for it, and it keeps nominal SOCO's path (the direction field is the same; only the
-step is longer). Otherwise the robust program below is solved. The nominal direction is not tried
-while the last robust solution has a visibility or velocity row active (the border, the limits), nor
-for NOMINAL_RETRY ticks after it last failed: each try costs a nominal solve. The choice only costs
-or saves time: the command always meets every robust row.
+as the program states them (`admits`; in joint space the joint box too), it is the tick's command:
+every robust constraint holds for it, and it keeps nominal SOCO's path (the direction field is the
+same; only the step is longer). Otherwise the robust program below is solved. The nominal direction
+is not tried while the last robust solution has a visibility or velocity row active (the border, the
+limits), nor for NOMINAL_RETRY ticks after it last failed: each try costs a nominal solve. The choice
+only costs or saves time: the command always meets every robust row.
 
 Two phases per tick of the program: ρ is held at 0 (its column is 0 in (3.17)); when that is
 infeasible, the same program with ρ in (3.17) and the objective ρ + ε(α τ_c + τ_s) gives the fastest
@@ -132,8 +131,8 @@ class RobustSocoController(SocoController):
     The node's API: `set_latency(seconds)` per tick (the bound of the latency: the measured feature age
     plus the command's delay); every `compute()` remembers the command it returned (the twist, or q̇ in
     joint space), the commands still pending over the latency (core.uncertainty.delay_pieces, each
-    assumed to act Δt). The output says `reduced_rate`
-    and `achieved_rate` (λ + ρ), and names relaxed visibility rows in `reason`.
+    assumed to act Δt). The output says `reduced_rate` and `achieved_rate` (λ + ρ), and names relaxed
+    visibility rows in `reason`.
     """
 
     def reset(self) -> None:
@@ -239,22 +238,23 @@ class RobustSocoController(SocoController):
         K_r = twist_map_radius(T, B, u)
         R = command_radius(L, R_L, T, K_r)
         GR = part_radius(G, K_r) if K_r.any() else None
-        D, spread = self._latency_spread(L @ T, R)
+        D, spread = self._latency_spread(L, T, R)
         noise = u.noise_px if spread is None else u.noise_px + spread
         if self._hull is None:
             self._hull = (R, D, u.noise_px, spread)
         return L, R, GR, D, noise
 
-    def _latency_spread(self, P: np.ndarray, R: np.ndarray):
+    def _latency_spread(self, L: np.ndarray, T: np.ndarray, R: np.ndarray):
         """(D, spread): the pending displacement at the latency bound in the command's coordinates, and
         (2, 2n) px, over every latency ℓ from 0 up to the bound, the most P (D(ℓ) - D) + R |D(ℓ) - D| passes
-        D's prediction up and down (first order, exact on D(ℓ)'s path; None when it never differs)."""
+        D's prediction up and down, P = L T (first order, exact on D(ℓ)'s path; None when it never
+        differs)."""
         D, deviations = pending_range(self._history, self._latency, self.config.dt, self._width())
         if not self._joint_space:
             D, deviations = D[self._free], deviations[:, self._free]
         if not deviations.any():
             return D, None
-        moved, worst = deviations @ P.T, np.abs(deviations) @ R.T
+        moved, worst = deviations @ (L @ T).T, np.abs(deviations) @ R.T
         return D, np.vstack((np.maximum((moved + worst).max(axis=0), 0.0),
                              np.maximum((worst - moved).max(axis=0), 0.0)))
 
@@ -281,7 +281,6 @@ class RobustSocoController(SocoController):
         config = self.config
         lam = config.error_reduction_rate
         robust = not self._nominal_model()
-        selection = np.eye(6)[:, self._free]
         if not robust:
             try:
                 twist, iterations = super()._solve_tick(features, depths, e_c, e_s, G, L, s, sigma,
@@ -293,6 +292,7 @@ class RobustSocoController(SocoController):
                     raise
             R, GR, D, noise = np.zeros((L.shape[0], len(self._free))), None, np.zeros(len(self._free)), 0.0
         else:
+            selection = np.eye(6)[:, self._free]
             L_nominal, (L, R, GR, D, noise) = L, self._model_terms(features, depths, G, selection)
         delayed = self._latency > 0.0
         if self._robust is None or self._robust.structure.delayed != delayed:
@@ -320,14 +320,15 @@ class RobustSocoController(SocoController):
             except ControlFailure as exc:
                 if exc.status != 'infeasible':
                     raise
-        return self._reduced(self._robust, tick, iterations)
+        return self._reduced(self._robust_solve, self._robust, tick, iterations)
 
-    def _reduced(self, program: ConeProgram, tick: Tick, iterations: int, failure=None):
-        """(command, iterations) of a `rate` program's reduced phase (λ + ρ, the fastest feasible decrease);
-        'infeasible' (or `failure`, why λ itself failed) when not even no decrease is feasible."""
+    def _reduced(self, solve, program: ConeProgram, tick: Tick, iterations: int, failure=None):
+        """(command, iterations) of a `rate` program's reduced phase (λ + ρ, the fastest feasible decrease),
+        solve(tick) -> (command, iterations) on `program`; 'infeasible' (or `failure`, why λ itself failed)
+        when not even no decrease is feasible."""
         tick.reduced = True
         try:
-            command, more = self._robust_solve(tick) if program is self._robust else program.solve(tick)
+            command, more = solve(tick)
         except ControlFailure as exc:
             if exc.status == 'infeasible' and failure is not None:
                 raise failure from None
@@ -352,26 +353,25 @@ class RobustSocoController(SocoController):
         box, the camera velocity rows and (3.22) ('infeasible', 'joint_limit'), the fastest feasible
         decrease inside all of them."""
         self._rate = self.config.error_reduction_rate
+        data = self._tick_data(features, depths, pose)
+        if data is None:
+            return [0.0] * self.robot.n, 0
         if not self._nominal_model():
-            return self._robust_joint_velocity(features, depths, pose, q, J, sv, lower, upper)
+            return self._robust_joint_velocity(features, depths, data, J, sv, lower, upper)
         try:
-            return super()._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
+            return self._nominal_joint_velocity(len(features), data, J, sv, lower, upper)
         except ControlFailure as exc:
             if exc.status not in ('infeasible', 'joint_limit'):
                 raise
             failure = exc
         if self._rated is None:
             self._rated = self._joint_program(len(features), boxed=True, rate=True)
-        data = self._tick_data(features, depths, pose)
         tick = self._joint_tick(data, J, sv, lower, upper)
-        return self._reduced(self._rated, tick, 0, failure)
+        return self._reduced(self._rated.solve, self._rated, tick, 0, failure)
 
-    def _robust_joint_velocity(self, features, depths, pose, q, J, sv, lower, upper):
+    def _robust_joint_velocity(self, features, depths, data, J, sv, lower, upper):
         """(q̇, iterations): the robust boxed program on q̇ (the uncertainty bounds, the hand-eye and joint
-        errors, the latency bound), its reduced phase when λ is infeasible."""
-        data = self._tick_data(features, depths, pose)
-        if data is None:
-            return [0.0] * self.robot.n, 0
+        errors, the latency bound) for a tick's `_tick_data`, its reduced phase when λ is infeasible."""
         u = self._uncertainty
         B = jacobian_radius(joint_reach(self.robot), u) if u.joint_rad else None
         L, R, GR, D, noise = self._model_terms(features, depths, data[2], J, B)
@@ -383,7 +383,7 @@ class RobustSocoController(SocoController):
                 'robust SOCO')
         tick = self._joint_tick(data[:3] + (L,) + data[4:], J, sv, lower, upper, R=R, D=D, noise_px=noise,
                                 GR=GR)
-        qdot, iterations = self._stretched_joint(features, depths, pose, q, J, sv, lower, upper, tick)
+        qdot, iterations = self._stretched_joint(len(features), data, J, sv, lower, upper, tick)
         if qdot is not None:
             return qdot, iterations
         try:
@@ -394,7 +394,7 @@ class RobustSocoController(SocoController):
             if exc.status != 'infeasible':
                 raise
             failure = self._joint_limit_failure(exc, lower, upper) or exc
-        return self._reduced(self._robust_joint, tick, iterations, failure)
+        return self._reduced(self._robust_joint.solve, self._robust_joint, tick, iterations, failure)
 
     def _stretched_nominal(self, features, depths, L_nominal, tick):
         """(twist, iterations) of nominal SOCO's direction stretched to the robust (3.17), when it meets
@@ -415,11 +415,11 @@ class RobustSocoController(SocoController):
             return None, iterations
         return (kappa * twist).tolist(), iterations
 
-    def _stretched_joint(self, features, depths, pose, q, J, sv, lower, upper, tick):
+    def _stretched_joint(self, n_points: int, data, J, sv, lower, upper, tick):
         """(q̇, iterations) of nominal joint-space SOCO's q̇ stretched to the robust (3.17), when it meets
         every robust row, the joint box and the camera velocity box; (None, iterations spent) if not."""
         try:
-            qdot, iterations = super()._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
+            qdot, iterations = self._nominal_joint_velocity(n_points, data, J, sv, lower, upper)
         except ControlFailure:
             return None, 0
         qdot = np.asarray(qdot, dtype=float)

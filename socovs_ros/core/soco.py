@@ -90,11 +90,10 @@ class SocoController(VisualServoController):
         self._box_bound = False               # the last joint-space tick needed the box rows
         self._tighten, self._kappa = None, 1.0     # core.visibility's (3.22) tightening, its scale-down
         self._remainder = None                     # the last command's remainder bound (px)
-        self._data = None                          # (features, _tick_data) of this compute()
         super().__init__(config, camera, robot)
 
     def compute(self, m: ServoMeasurement) -> ControlOutput:
-        self._kappa, self._data = 1.0, None
+        self._kappa = 1.0
         out = super().compute(m)
         if self._kappa < 1.0 and out.status == ControlStatus.OK:
             out.reason = '; '.join(filter(None, (out.reason, self.scaled_note())))
@@ -311,11 +310,16 @@ class SocoController(VisualServoController):
         return twist, iterations
 
     def _joint_velocity(self, features, depths, pose, q, J, sv, lower, upper):
-        if self._problem is None:
-            self._problem = self._joint_program(len(features))
         data = self._tick_data(features, depths, pose)
         if data is None:
             return [0.0] * self.robot.n, 0
+        return self._nominal_joint_velocity(len(features), data, J, sv, lower, upper)
+
+    def _nominal_joint_velocity(self, n_points: int, data, J, sv, lower, upper):
+        """(q̇, iterations) of nominal SOCO's joint-space programs on a tick's `_tick_data` (the class
+        docstring: without the boxes first, with them when needed)."""
+        if self._problem is None:
+            self._problem = self._joint_program(n_points)
         iterations, relaxed_solved = 0, False
         if not self._box_bound:   # an 'infeasible' here: λ cannot be met even without the boxes
             qdot, iterations = self._problem.solve(self._joint_tick(data, J))
@@ -324,7 +328,7 @@ class SocoController(VisualServoController):
                                                    or inside_box((J @ qdot).tolist(), *self._box)):
                 return qdot, iterations
         if self._boxed is None:
-            self._boxed = self._joint_program(len(features), boxed=True)
+            self._boxed = self._joint_program(n_points, boxed=True)
         try:
             qdot, more = self._boxed.solve(self._joint_tick(data, J, sv, lower, upper))
         except ControlFailure as exc:
@@ -358,16 +362,7 @@ class SocoController(VisualServoController):
                                      rate=rate, rate_epsilon=JOINT_RATE_EPSILON if rate else 1.0))
 
     def _tick_data(self, features, depths, pose):
-        """(e_c, e_s, G_c, L, s, σ, degenerate) of a measurement; None at the goal (σ ≈ 0). Computed once
-        per compute(): a second call on the same features returns the first's."""
-        if self._data is not None and self._data[0] is features:
-            return self._data[1]
-        data = self._measured_data(features, depths, pose)
-        self._data = (features, data)
-        return data
-
-    def _measured_data(self, features, depths, pose):
-        """`_tick_data` itself."""
+        """(e_c, e_s, G_c, L, s, σ, degenerate) of a measurement; None at the goal (σ ≈ 0)."""
         config = self.config
         s = features.reshape(-1)
         e_s = s - self._goal_s

@@ -6,16 +6,25 @@ demo` uses it (τ = 2 s at 30 Hz). The recorded true camera poses give the true 
 whole run: SOCO must converge and keep every point inside the case's image bounds (Case 6, without
 bounds: inside the image, with room for a whole dot).
 """
+from pathlib import Path
+
+import numpy as np
 import pytest
+import yaml
 
 from socovs_ros.core.metrics import past_bounds_px, trajectory_metrics
+from socovs_ros.core.scenario import load_scenario
+from socovs_ros.tools.sim_cli import simulate
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+CASE4 = CONFIG / 'cases' / 'case4_rot180_border.yaml'
 
 SERVO_TIMEOUT_S = 40.0
 #: The robot still moves on the previous twist while an image travels: robust SOCO's visibility
-#: constraint holds over the measured age of the answered features plus uncertainty_latency_s (10 ms in
+#: constraint holds over the measured age of the answered features plus uncertainty_latency_s (20 ms in
 #: config/mock_demo.yaml). Measured on a loaded 2-core VM: Case 4 with the timer 0.24 px past the bounds
-#: (without latency compensation 4.8 px, then lost). The band allows for the tracker's sub-pixel error
-#: and scheduling beyond the 10 ms.
+#: (without latency compensation 0.4 to 4.8 px, by the timer's phase). The band allows for the tracker's
+#: sub-pixel error and scheduling beyond the 20 ms.
 BOUNDS_TOLERANCE_PX = 1.0
 #: Case 6 has no bounds: its image path must stay this far inside the image (its dots are 20-21 px).
 CASE6_MARGIN_PX = 15.0
@@ -46,6 +55,15 @@ def _past_bounds(run) -> float:
     return past_bounds_px(run.trajectory().features_px, run.scenario.image_bounds)
 
 
+def _demo_settings() -> dict:
+    """config/mock_demo.yaml's rate, velocity limits and τ, by their controller parameter names."""
+    demo = yaml.safe_load((CONFIG / 'mock_demo.yaml').read_text())
+    shared, controller = demo['/**']['ros__parameters'], demo['visual_servo_controller']['ros__parameters']
+    return {'rate_hz': shared['rate_hz'], 'linear_velocity_limit': shared['linear_velocity_limit'],
+            'angular_velocity_limit': shared['angular_velocity_limit'],
+            'convergence_time_constant': controller['convergence_time_constant']}
+
+
 def test_latency_compensation_keeps_case4_inside_the_bounds_with_the_timer(loop):
     # the timer answers each image up to one period late: the measured age enters (3.22)
     run = loop('case4_rot180_border', 'soco', {'tick_on_features': False}, fast=False)
@@ -54,9 +72,15 @@ def test_latency_compensation_keeps_case4_inside_the_bounds_with_the_timer(loop)
     run.recorder.spin(0.2)
     robust = _past_bounds(run)
     assert robust <= BOUNDS_TOLERANCE_PX, f'robust SOCO: {robust:.2f} px past the bounds'
-    # the same run with (3.22) one tick ahead only passes them further (measured: 4.8 px, then lost)
-    nominal = loop('case4_rot180_border', 'soco', {'tick_on_features': False, 'latency_compensation': False,
-                                                   'uncertainty_latency_s': 0.0}, fast=False)
-    nominal.servo(SERVO_TIMEOUT_S)
-    nominal.recorder.spin(0.2)
-    assert _past_bounds(nominal) > robust + 1.0
+    ages = [float(v['twist_stamp']) - float(v['features_stamp'])
+            for _, state, v in run.recorder.statuses if state == 'servoing']
+    print(f'\nrobust SOCO with the timer: {robust:.2f} px past the bounds; the answered images were '
+          f'{1e3 * np.median(ages):.1f} ms old (median), {1e3 * max(ages):.1f} ms at most')
+    # without the compensation, a latency of one period passes the bounds: the simulator's true latency,
+    # at the demo's settings (deterministic; the same ROS run without it depends on the timer's phase
+    # against the camera's: measured 0.4 to 4.8 px past)
+    demo = _demo_settings()
+    overrides = [f'controller.{key}={value}' for key, value in demo.items()]
+    nominal = simulate(load_scenario(CASE4, overrides + ['controller.uncertainty_latency_s=0.0',
+                                                         f'latency_s={1.0 / demo["rate_hz"]}']))
+    assert nominal.metrics['min_bounds_margin_px'] < -BOUNDS_TOLERANCE_PX, nominal.metrics

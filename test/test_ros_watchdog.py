@@ -90,7 +90,7 @@ def kill_when_slow(run, space: str) -> tuple:
 
     def slow():
         return commands and 0 < np.abs(commands[-1][1]).max() < KILL_SPEED and rec.state() == 'servoing'
-    assert rec.spin_until(slow, 30.0), (rec.state(), commands[-1:])
+    assert rec.spin_until(slow, 30.0), (rec.statuses[-1:], commands[-1:])
     last = commands[-1][1]
     os.killpg(run.processes.processes[CONTROLLER].pid, signal.SIGKILL)
     return time.time(), last

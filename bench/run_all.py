@@ -6,7 +6,7 @@ import platform
 import sys
 
 MODULES = ('bench.bench_controller', 'bench.bench_gates', 'bench.bench_robust', 'bench.bench_joint_space',
-           'bench.bench_vision', 'bench.bench_ros')
+           'bench.bench_vision', 'bench.bench_ros', 'bench.bench_time_to_goal')
 
 
 def machine_description() -> str:

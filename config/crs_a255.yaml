@@ -34,10 +34,9 @@
     robot_description_file: ''     # '': the URDF from robot_description (robot_state_publisher's topic)
     base_link: base_link           # the chain of config/robots/crs_a255.urdf
     tip_link: tool0
-    # Conservative limits of the camera twist (per axis; in joint space too, as rows on J q̇): above
-    # what τ = 7.9 s needs for the paper's tasks (65-75 mm and 60 deg: about 0.01 m/s and 0.13 rad/s at
-    # the start), far below what the arm can do. SOCO with limits that cannot reach the error reduction
-    # λ reports 'infeasible' and stops (fault). In camera space the watchdog zeros a twist beyond them.
+    # Conservative limits of the camera twist (per axis; in joint space too, as rows on J q̇), far below
+    # what the arm can do: at this file's τ they, not the rate, set the speed (docs/time_to_goal.md). In
+    # camera space the watchdog zeros a twist beyond them.
     linear_velocity_limit: 0.03
     angular_velocity_limit: 0.2
 
@@ -58,13 +57,15 @@ visual_servo_controller:
     method: soco
     joint_controller: visual_servo_controller   # joint space: to command_watchdog on <this>/commands
     twist_topic: visual_servo_controller/twist  # camera space: to command_watchdog
-    # λ = 0.975 is the paper's trade-off between speed and accuracy, at its 200 ms tick. At 30 Hz the same
-    # convergence speed is τ = -0.2 / ln(0.975) = 7.9 s, i.e. λ = exp(-Δt/τ) = 0.9958 per 33 ms tick;
-    # convergence_time_constant applies it at any rate_hz (and gain = 1 - λ for IBVS/PBVS). Set it to 0.0
-    # to apply lambda (0.975) and gain per 33 ms tick instead: six times faster, needing higher limits.
+    # τ = 0.1 s: SOCO as fast as IBVS at its best gain inside this file's limits (socovs-compare
+    # --time-to-goal, docs/time_to_goal.md "As shipped": 0.96-1.04x on experiments 1-3; a255_border_rot90
+    # converges where IBVS hits a joint limit at every gain). λ = exp(-Δt/τ) = 0.72 per 33 ms tick asks
+    # for more than the limits allow far from the goal: those ticks take the fastest decrease the limits
+    # allow ('reduced rate' in ~/status), the last ones the full λ. The paper's speed (λ = 0.975 per 200 ms tick) is
+    # convergence_time_constant: 7.9, about 20 times slower here; 0.0 applies lambda and gain per tick.
     lambda: 0.975
-    gain: 0.075                    # the paper's IBVS/PBVS gain at 30 ms
-    convergence_time_constant: 7.9
+    gain: 0.075                    # IBVS/PBVS per tick while convergence_time_constant is 0
+    convergence_time_constant: 0.1
     alpha: -1.0                    # eq. (5.1) at the first tick
     joint_state_timeout: 0.2
     # The bound on q + q̇Δt holds one tick ahead; the arm moves on while an image and a command travel.

@@ -2,7 +2,7 @@
 limits, on the simulator's servo loop; the table's rows come from the runs."""
 from pathlib import Path
 
-from socovs_ros.tools.time_to_goal import LIMITS, best, markdown, study
+from socovs_ros.tools.time_to_goal import LIMITS, best, markdown, shipped, study
 
 CASES = Path(__file__).resolve().parents[1] / 'config' / 'cases'
 
@@ -20,3 +20,22 @@ def test_soco_at_its_best_is_no_slower_than_ibvs_at_its_best_under_the_same_limi
     assert f'{LIMITS[0]:g} m/s' in text
     row = next(line for line in text.splitlines() if line.startswith('| exp1_translation |'))
     assert f'{soco[1].seconds:.1f} s (0.4)' in row and f'{soco[1].seconds / ibvs[1].seconds:.2f}' in row
+
+
+def test_the_shipped_a255_settings_are_as_fast_as_ibvs_at_its_best_gain_under_the_same_limits():
+    # issue #15 part 5: config/crs_a255.yaml's τ with its own limits, bounds and thresholds, the arm's
+    # drives (a lagging velocity loop saturating at the accelerations): SOCO within 5% of IBVS at its
+    # fastest gain (measured 1.04x on experiment 1, 1.00x on 3); on the border task IBVS never converges
+    cases = ('a255_exp1_translation', 'a255_exp3_rot60', 'a255_border_rot90')
+    table = shipped(gains=(0.2, 0.4, 0.6), cases=cases)
+    for name in ('a255_exp1_translation', 'a255_exp3_rot60'):
+        soco, ibvs = table[name]['soco'], best(table[name]['ibvs'])
+        assert soco.converged and soco.inside and ibvs is not None, (name, soco, ibvs)
+        assert soco.seconds <= 1.05 * ibvs[1].seconds, (name, soco.seconds, ibvs)
+    border = table['a255_border_rot90']
+    assert border['soco'].converged and border['soco'].inside, border['soco']
+    assert best(border['ibvs']) is None
+    text = markdown({}, 'this machine', table)
+    assert '## As shipped: config/crs_a255.yaml' in text and 'convergence_time_constant 0.1 s' in text
+    row = next(line for line in text.splitlines() if line.startswith('| a255_border_rot90 |'))
+    assert 'none converged' in row

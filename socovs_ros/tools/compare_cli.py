@@ -17,6 +17,7 @@ from socovs_ros.tools.cli import OneLineParser
 from socovs_ros.tools.paper_claims import Runs, evaluate_claims
 from socovs_ros.tools.reproduction_doc import document, machine, write_figures
 from socovs_ros.tools.time_to_goal import markdown as time_to_goal_doc
+from socovs_ros.tools.time_to_goal import shipped
 from socovs_ros.tools.time_to_goal import study as time_to_goal
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -33,7 +34,8 @@ def main(argv=None) -> int:
                         help='instead, sweep for an IBVS local minimum: case5_search.md next to --out')
     parser.add_argument('--samples', type=int, default=200, help='poses per sweep of --search-case5')
     parser.add_argument('--time-to-goal', action='store_true',
-                        help='instead, SOCO and IBVS under the same limits: time_to_goal.md next to --out')
+                        help='instead, SOCO and IBVS under the same limits (and as config/crs_a255.yaml '
+                        'ships them): time_to_goal.md next to --out')
     args = parser.parse_args(argv)
 
     def progress(line):
@@ -51,7 +53,7 @@ def main(argv=None) -> int:
             path = args.out.parent / 'time_to_goal.md'
             table = time_to_goal(sorted(args.cases.glob('*.yaml')), progress)
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(time_to_goal_doc(table, machine()))
+            path.write_text(time_to_goal_doc(table, machine(), shipped(progress)))
             print(f'wrote {path}')
             return 0
         runs = Runs(args.cases, progress)

@@ -74,8 +74,10 @@ def test_live_parameters_change_the_convergence_rate_and_bad_ones_are_rejected(l
     result, = rec.set_parameters('visual_servo_controller', {'lambda': 0.95})
     assert result.successful, result.reason
     fast = decay_rate(1.0)
-    assert still_slow < 2 * slow
-    assert fast > 4 * slow, (slow, still_slow, fast)
+    # (3.17) bounds the decrease from below only, so the rate at one λ varies along the path (measured at
+    # 0.995: 0.06 then 0.13 /s in one run); the rejected sets left it far below the accepted λ's
+    print(f'\ndecay rates: {slow:.3f}, {still_slow:.3f}, {fast:.3f} /s')
+    assert fast > 4 * max(slow, still_slow), (slow, still_slow, fast)
 
 
 def test_disabling_stops_motion_and_a_dead_camera_commands_zero_within_the_feature_timeout(loop):

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from socovs_ros.core.metrics import past_bounds_px, trajectory_metrics
 from socovs_ros.core.scenario import load_scenario
 from socovs_ros.tools.sim_cli import simulate
+from socovs_ros.tools.time_to_goal import file_settings
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 CASE4 = CONFIG / 'cases' / 'case4_rot180_border.yaml'
@@ -55,15 +55,6 @@ def _past_bounds(run) -> float:
     return past_bounds_px(run.trajectory().features_px, run.scenario.image_bounds)
 
 
-def _demo_settings() -> dict:
-    """config/mock_demo.yaml's rate, velocity limits and τ, by their controller parameter names."""
-    demo = yaml.safe_load((CONFIG / 'mock_demo.yaml').read_text())
-    shared, controller = demo['/**']['ros__parameters'], demo['visual_servo_controller']['ros__parameters']
-    return {'rate_hz': shared['rate_hz'], 'linear_velocity_limit': shared['linear_velocity_limit'],
-            'angular_velocity_limit': shared['angular_velocity_limit'],
-            'convergence_time_constant': controller['convergence_time_constant']}
-
-
 def test_latency_compensation_keeps_case4_inside_the_bounds_with_the_timer(loop):
     # the timer answers each image up to one period late: the measured age enters (3.22)
     run = loop('case4_rot180_border', 'soco', {'tick_on_features': False}, fast=False)
@@ -79,8 +70,7 @@ def test_latency_compensation_keeps_case4_inside_the_bounds_with_the_timer(loop)
     # without the compensation, a latency of one period passes the bounds: the simulator's true latency,
     # at the demo's settings (deterministic; the same ROS run without it depends on the timer's phase
     # against the camera's: measured 0.4 to 4.8 px past)
-    demo = _demo_settings()
-    overrides = [f'controller.{key}={value}' for key, value in demo.items()]
-    nominal = simulate(load_scenario(CASE4, overrides + ['controller.uncertainty_latency_s=0.0',
-                                                         f'latency_s={1.0 / demo["rate_hz"]}']))
+    demo = file_settings(CONFIG / 'mock_demo.yaml') + ['controller.uncertainty_latency_s=0.0']
+    period = load_scenario(CASE4, demo).dt
+    nominal = simulate(load_scenario(CASE4, demo + [f'latency_s={period}']))
     assert nominal.metrics['min_bounds_margin_px'] < -BOUNDS_TOLERANCE_PX, nominal.metrics

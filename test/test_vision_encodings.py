@@ -58,7 +58,7 @@ def scene_in(encoding: str, gray: np.ndarray = SCENE.image) -> np.ndarray:
     """The grey scene `gray` (mono8) in `encoding`."""
     if encoding == 'mono8':
         return gray
-    bgr = BGR if gray is SCENE.image else colour(gray)
+    bgr = colour(gray)
     if encoding == 'mono16':
         gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.uint16)
         return gray * 257 + np.random.default_rng(0).integers(0, 128, gray.shape).astype(np.uint16)

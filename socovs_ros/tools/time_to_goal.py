@@ -77,12 +77,10 @@ def study(cases: List[Path], progress: Callable[[str], None] = lambda line: None
 def file_settings(path: Path) -> List[str]:
     """A parameters file's controller parameters that a scenario takes (core.scenario.CONTROLLER_KEYS,
     the same names), from its /** and visual_servo_controller sections, as scenario overrides."""
-    from socovs_ros.core.scenario import CONTROLLER_KEYS
     data = yaml.safe_load(path.read_text())
     values = {**data.get('/**', {}).get('ros__parameters', {}),
               **data.get('visual_servo_controller', {}).get('ros__parameters', {})}
-    return [f'controller.{key}={json.dumps(value)}' for key, value in values.items()
-            if key in CONTROLLER_KEYS and key != 'method']
+    return _controller_overrides({key: value for key, value in values.items() if key != 'method'})
 
 
 def drive_settings() -> List[str]:
@@ -96,10 +94,17 @@ def drive_settings() -> List[str]:
 def scenario_law(path: Path) -> List[str]:
     """The case's own controller parameters that `make demo` passes over the parameters file
     (tools.loop_parameters.scenario_parameters: bounds, limits, thresholds, law), as overrides."""
-    from socovs_ros.core.scenario import CONTROLLER_KEYS, load_scenario
+    from socovs_ros.core.scenario import load_scenario
     from socovs_ros.tools.loop_parameters import scenario_parameters
-    return [f'controller.{key}={json.dumps(value)}'
-            for key, value in scenario_parameters(load_scenario(path)).items() if key in CONTROLLER_KEYS]
+    return _controller_overrides(scenario_parameters(load_scenario(path)))
+
+
+def _controller_overrides(values: dict) -> List[str]:
+    """Scenario overrides `controller.KEY=VALUE` of the node parameters a scenario takes
+    (core.scenario.CONTROLLER_KEYS); the others are left out."""
+    from socovs_ros.core.scenario import CONTROLLER_KEYS
+    return [f'controller.{key}={json.dumps(value)}' for key, value in values.items()
+            if key in CONTROLLER_KEYS]
 
 
 def shipped(progress: Callable[[str], None] = lambda line: None, gains=GAINS, cases=SHIPPED[1],

@@ -12,8 +12,10 @@ One run (`python -m bench.run_all bench.bench_joint_space`):
   REPEATS times on every measurement, taking turns at being first; a tick's time is the smallest of its
   repeats (a tick is deterministic given the measurement: repeating it changes nothing but the time,
   and the minimum drops the preemptions of a machine shared with other jobs).
+- the joint-space tick with config/crs_a255.yaml's drive_lag_s (its visibility check also follows the
+  lagging drive) against the same with none, alike.
 Targets: FK + Jacobian ≤ FK_RATIO_TARGET x pinocchio's (medians); joint-space tick ≤ 1.3x the
-camera-space tick (medians).
+camera-space tick (medians); the tick with the lag ≤ 1.3x the one without (medians).
 """
 import time
 from pathlib import Path
@@ -37,6 +39,10 @@ REPEATS = 3
 FK_RATIO_TARGET = 4.0
 A255_URDF = Path(__file__).resolve().parents[1] / 'config' / 'robots' / 'crs_a255.urdf'
 RATIO_TARGET = 1.3
+#: config/crs_a255.yaml's drive_lag_s (the NOMINAL A255 drives: a 50 ms loop, saturating)
+DRIVE_LAG_S = 0.067
+#: robust SOCO as config/mock_demo.yaml runs it: a latency bound of 20 ms, the loop's latency that long
+ROBUST = ('controller.uncertainty_latency_s=0.02', 'latency_s=0.02')
 
 
 def fk_jacobian_cost(calls: int = FK_CALLS, seed: int = 0):
@@ -62,9 +68,12 @@ def fk_jacobian_cost(calls: int = FK_CALLS, seed: int = 0):
             for label, t in samples.items()}
 
 
-def paired_ticks(name: str, max_ticks: int = MAX_TICKS):
-    """Times (µs) of the joint-space and camera-space SOCO ticks on the measurements of one exact loop."""
-    scenario = load_scenario(CASES / f'{name}.yaml')
+def paired_ticks(name: str, lag: bool = False, max_ticks: int = MAX_TICKS, overrides=()):
+    """Times (µs) of two SOCO ticks on the measurements of one exact loop driven by the first: joint and
+    camera space, or (lag) joint space with drive_lag_s = DRIVE_LAG_S (visibility also checked through
+    the lagging drive) and with 0, both told each tick the command sent (`set_previous_command`) and the
+    scenario's latency_s (`set_latency`); `overrides`: the scenario's (--set)."""
+    scenario = load_scenario(CASES / f'{name}.yaml', list(overrides))
     arm, points, camera = scenario.robot, scenario.target_points, scenario.camera
 
     def observe(T):
@@ -72,28 +81,35 @@ def paired_ticks(name: str, max_ticks: int = MAX_TICKS):
         return camera.project(in_camera), in_camera[:, 2]
 
     goal = ServoGoal(*observe(scenario.desired_pose), scenario.desired_pose)
-    joint = make_controller(scenario.controller.replace(space='joint'), camera, arm.model)
-    twist = make_controller(scenario.controller.replace(space='camera'), camera)
-    for controller in (joint, twist):
+    joint = scenario.controller.replace(space='joint')
+    if lag:
+        pair = {'lag': make_controller(joint.replace(drive_lag_s=DRIVE_LAG_S), camera, arm.model),
+                'no lag': make_controller(joint, camera, arm.model)}
+    else:
+        pair = {'joint': make_controller(joint, camera, arm.model),
+                'camera': make_controller(scenario.controller.replace(space='camera'), camera)}
+    for controller in pair.values():
         controller.set_goal(goal)
-    q, clock = arm.initial_joints.copy(), time.perf_counter
-    times = {'joint': [], 'camera': []}
+    q, clock, driver = arm.initial_joints.copy(), time.perf_counter, next(iter(pair))
+    times, command = {label: [] for label in pair}, None
     for k in range(max_ticks):
         T = arm.camera_pose(q)
         features, depths = observe(T)
         if np.abs(features - goal.features_px).max() < scenario.convergence.feature_px:
             break
         m = ServoMeasurement(features, depths, T, q)
-        best = {'joint': np.inf, 'camera': np.inf}
+        best = dict.fromkeys(pair, np.inf)
+        for controller in pair.values() if lag else ():
+            controller.set_previous_command(None if command is None else command.joint_velocities)
+            controller.set_latency(scenario.latency_s)
         for r in range(REPEATS):
-            order = ((('joint', joint), ('camera', twist)) if (k + r) % 2
-                     else (('camera', twist), ('joint', joint)))
-            for label, controller in order:
+            for label, controller in list(pair.items())[::1 if (k + r) % 2 else -1]:
                 start = clock()
                 out = controller.compute(m)
                 best[label] = min(best[label], clock() - start)
-                if label == 'joint':
-                    command = out
+                if label == driver and r == 0:
+                    sent = out
+        command = sent
         for label, value in best.items():
             times[label].append(value)
         if command.status != 'ok':
@@ -115,8 +131,11 @@ def run():
         rows.append(f'| {name} | {len(times["joint"])} | {j:.0f} | {c:.0f} | {j / c:.2f} |')
     joint, camera = np.median(joint_all) * 1e6, np.median(camera_all) * 1e6
     ratio = joint / camera
+    lag_rows, lagged, still = lag_table()
     checks = {f'FK + Jacobian ≤ {FK_RATIO_TARGET:g}x pinocchio (medians)': fk <= FK_RATIO_TARGET * pin,
-              f'joint-space SOCO tick ≤ {RATIO_TARGET:g}x camera-space (medians)': ratio <= RATIO_TARGET}
+              f'joint-space SOCO tick ≤ {RATIO_TARGET:g}x camera-space (medians)': ratio <= RATIO_TARGET,
+              f'the tick checking the lagging drive too ≤ {RATIO_TARGET:g}x without (medians)':
+                  lagged <= RATIO_TARGET * still}
     lines = [
         '## Joint-space SOCO on the A255 (bench/bench_joint_space.py)', '',
         f'Forward kinematics + tool-frame Jacobian of the 5-joint A255 chain, {FK_CALLS:,} random '
@@ -127,9 +146,28 @@ def run():
         'robot:', '',
         '| case | ticks | joint space | camera space | ratio |', '|---|---|---|---|---|', *rows,
         f'| all | {len(joint_all)} | {joint:.0f} | {camera:.0f} | **{ratio:.2f}** |', '',
+        f'The joint-space tick with drive_lag_s = {DRIVE_LAG_S:g} s (config/crs_a255.yaml: the visibility '
+        'check also follows the lagging drive, core.visibility) against drive_lag_s = 0, on the same '
+        'measurements of loops driven by the first:', '',
+        '| case | ticks | with the lag | without | ratio |', '|---|---|---|---|---|', *lag_rows,
+        f'| all | | {lagged:.0f} | {still:.0f} | **{lagged / still:.2f}** |', '',
         *[f'- {"met" if ok else "**not met**"}: {check}' for check, ok in checks.items()], '',
     ]
     return '\n'.join(lines), all(checks.values())
+
+
+def lag_table(runs=tuple((name, ()) for name in A255_CASES) + (('a255_border_rot90', ROBUST),)):
+    """(rows, median µs with the lag, without) of `paired_ticks(..., lag=True)` over the A255 cases, and
+    robust SOCO (ROBUST) on the border case."""
+    rows, lagged, still = [], [], []
+    for name, overrides in runs:
+        times = paired_ticks(name, lag=True, overrides=overrides)
+        lagged += times['lag']
+        still += times['no lag']
+        a, b = np.median(times['lag']) * 1e6, np.median(times['no lag']) * 1e6
+        label = f'{name}, robust (latency 0.02 s)' if overrides else name
+        rows.append(f'| {label} | {len(times["lag"])} | {a:.0f} | {b:.0f} | {a / b:.2f} |')
+    return rows, float(np.median(lagged) * 1e6), float(np.median(still) * 1e6)
 
 
 if __name__ == '__main__':

@@ -37,6 +37,20 @@ def ode_step(v, u, h, tau, a_max):
     return sol.y[0, -1], sol.y[1, -1]
 
 
+def test_the_drives_displacements_at_many_times_are_its_step():
+    """Drive.displacements (the lagged visibility path's, vectorised) against drive_step one time at a time,
+    saturating or not, with and without a velocity loop."""
+    rng = np.random.default_rng(4)
+    times = np.linspace(0.0, 0.3, 13)[1:]
+    for k in range(300):
+        drive = Drive((0.0, 0.05, 0.067)[k % 3], () if k % 3 and k % 4 == 0 else
+                      tuple(rng.choice([2.0, 4.0, 8.0, math.inf], 5)))
+        v, u = rng.normal(0.0, 0.5, 5), rng.normal(0.0, 0.5, 5)
+        expected = [[drive_step(vi, ui, t, drive.time_constant_s, ai)[1]
+                     for vi, ui, ai in zip(v, u, drive.acceleration or (math.inf,) * 5)] for t in times]
+        assert np.allclose(drive.displacements(v, u, times), expected, rtol=0.0, atol=1e-12)
+
+
 # ------------------------------------------------------------------------------------------ the file
 def test_the_a255_file_gives_every_joint_a_nominal_acceleration_limit():
     limits = dict(load_joint_accelerations(LIMITS_FILE))
@@ -165,6 +179,48 @@ def test_faster_the_border_case_still_keeps_its_bounds_on_the_executed_motion(la
     assert m['min_joint_margin'] >= MARGIN - 1e-5
     assert m['max_joint_acceleration_ratio'] <= 1.0 + 1e-9
     assert m['max_executed_acceleration_ratio'] <= 1.0 + 1e-9
+
+
+TAU = 'controller.convergence_time_constant'
+SHIPPED_RATES = ((f'{TAU}=0.1',), (f'{TAU}=1.0',)) + \
+    tuple((f'{TAU}=0', f'controller.lambda={lam}') for lam in (0.95, 0.9, 0.8, 0.6))
+
+
+@pytest.mark.parametrize('rate', SHIPPED_RATES, ids=lambda rate: rate[-1].split('.')[-1])
+def test_as_shipped_the_border_case_brakes_inside_the_acceleration_box(rate):
+    """config/crs_a255.yaml's settings and the nominal drives (tools.time_to_goal), faster and slower:
+    where the visibility step must slow a command it blends it towards a braking command of the box, and
+    it checks the motion through the lagging drive too (core.visibility). Before both, 25-32 ticks of
+    each run left the box (up to 3.1x a_max dt) and the closest run kept the bounds by 0.006 px; now at
+    most 3 (the last resort, no braking command's motion inside) and 1.1 px at least."""
+    from socovs_ros.tools.time_to_goal import CONFIG, SHIPPED, drive_settings, file_settings
+    scenario = load_scenario(CASES / 'a255_border_rot90.yaml',
+                             file_settings(CONFIG / SHIPPED[0]) + drive_settings() + list(rate))
+    result = simulate(scenario)
+    a_max = acceleration_vector(scenario.controller.joint_accelerations, ARM_JOINTS)
+    steps = np.abs(np.diff(result.joint_commands, axis=0, prepend=np.zeros((1, len(ARM_JOINTS)))))
+    beyond = int(np.sum((steps / (scenario.dt * np.array(a_max))).max(axis=1) > 1.0 + 1e-9))
+    m = result.metrics
+    assert m['status'] == 'converged' and m['min_bounds_margin_px'] >= 0.5, m['min_bounds_margin_px']
+    assert beyond <= 3 and m['max_joint_acceleration_ratio'] <= 2.0, \
+        (beyond, m['max_joint_acceleration_ratio'])
+    assert m['min_joint_margin'] >= 0.05 - 1e-3 and m['max_executed_acceleration_ratio'] <= 1.0 + 1e-9
+
+
+@pytest.mark.parametrize('tau', (0.1, 0.2, 0.25))
+def test_with_the_demos_settings_and_bounds_the_lagging_drive_keeps_them(tau):
+    """config/mock_demo.yaml's controller (robust, 20 ms latency bound, drive_lag_s) and drives on the demo
+    case with 20 px bounds, faster than it ships: the drive trails its commands by up to 0.3 rad/s after a
+    stop. With the lagged path checked without saturation, with τ = drive_lag_s, or from 2 coarse samples,
+    the true points went 6.9, 0.06 and 0.6 px past the bounds (τ 0.25, 0.25, 0.2 s)."""
+    from socovs_ros.tools.time_to_goal import CONFIG, drive_settings, file_settings, scenario_law
+    path = CASES / 'a255_exp3_rot60.yaml'
+    scenario = load_scenario(path, file_settings(CONFIG / 'mock_demo.yaml') + drive_settings() +
+                             scenario_law(path) + ['controller.method=soco',
+                                                   f'controller.convergence_time_constant={tau}',
+                                                   'controller.image_bounds=[20, 20, 620, 460]'])
+    m = simulate(scenario).metrics
+    assert m['status'] == 'converged' and m['min_bounds_margin_px'] >= 0.1, m['min_bounds_margin_px']
 
 
 def test_the_simulator_executes_the_commands_through_the_drive_as_integrated_numerically(executed):

@@ -6,6 +6,7 @@ over the time each acts, and the true image points must stay inside the bounds (
 Then the cases of issue #15 in the simulator: its min_bounds_margin_px ≥ -0.01 px. Without the exact check
 of core.visibility these fail (measured on main: 1.2 to 160 px past the bounds).
 """
+
 import numpy as np
 import pytest
 
@@ -207,13 +208,136 @@ def test_keep_inside_scales_a_command_down_when_re_solving_does_not_help():
     def solve():
         solves.append(1)
         return command, 1
-    twist, _, kappa = keep_inside(window, (command, 1), solve, lambda hi, lo: tightenings.append(hi))
+    twist, _, kappa, _ = keep_inside(window, (command, 1), solve, lambda hi, lo: tightenings.append(hi))
     assert len(solves) == ROUNDS and tightenings[-1] is None
     assert 0.0 <= kappa < 1.0 and np.allclose(twist, kappa * command)
     points = camera_points(camera, uv, depths)
     for t in np.linspace(0.0, 0.1, 101)[1:]:
         seen = camera.project(points_in_frame(se3_exp(twist * t), points))
         assert _past_bounds(seen, (10.0, 10.0, 500.0, 500.0)) <= TOLERANCE_PX
+
+
+def test_keep_inside_blends_towards_a_braking_command_inside_the_acceleration_box():
+    """The same command, the arm already moving out at v_prev (the acceleration box |v - v_prev| ≤ 0.05 per
+    axis excludes zero): the step moves it towards the braking floor v_prev - 0.05 instead of towards
+    zero, so the command stays inside the box (convex), and its exact motion is inside; with a floor
+    whose own motion leaves the bounds it falls back to scaling towards zero."""
+    from socovs_ros.core.camera import PinholeCamera
+    from socovs_ros.core.visibility import Window, camera_points, keep_inside, twist_motions
+    camera = PinholeCamera(512, 512, 1000.0, 1000.0, 256.0, 256.0)
+    uv, depths = np.array([[480.0, 256.0]]), np.array([1.0])
+    window = Window(camera, camera_points(camera, uv, depths), np.array([10.0, 10.0]),
+                    np.array([500.0, 500.0]), 0.2, lambda twist, times: twist_motions(twist, times),
+                    features=uv)
+    previous = np.array([-0.1, 0.0, 0.0, 0.0, 0.0, 0.0])      # moving the point towards u = 500
+    lower, upper = previous - 0.05, previous + 0.05
+    floor = np.clip(0.0, lower, upper)                         # [-0.05, 0, ...]: the hardest braking
+    command = np.array([-0.15, 0.0, 0.0, 0.0, -0.05, 0.0])      # in the box, it carries the point out
+    assert window.excess(command).max() > 0.0
+    twist, _, kappa, base = keep_inside(window, (command, 1), lambda: (command, 1), lambda hi, lo: None,
+                                        floors=[floor])
+    assert base is floor and 0.0 <= kappa < 1.0 and np.allclose(twist, floor + kappa * (command - floor))
+    assert np.allclose(twist, np.clip(twist, lower, upper))
+    points = camera_points(camera, uv, depths)
+    for t in np.linspace(0.0, 0.2, 201)[1:]:
+        seen = camera.project(points_in_frame(se3_exp(twist * t), points))
+        assert _past_bounds(seen, (10.0, 10.0, 500.0, 500.0)) <= TOLERANCE_PX
+    outward = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0])         # its own motion passes u = 500
+    twist, _, kappa, base = keep_inside(window, (command, 1), lambda: (command, 1), lambda hi, lo: None,
+                                        floors=[outward])
+    assert base is None and np.allclose(twist, kappa * command)
+
+
+def test_the_lagged_joint_path_is_the_integrated_motion_of_a_saturating_drive():
+    """core.visibility.joint_motions with lag = (v0, Drive) against scipy's integration of q̈ =
+    clip((u - q̇)/τ, ±a_max), q̇(0) = v0, through the A255's forward kinematics (the drive saturates
+    early on: |u - v0| > a_max τ on most joints)."""
+    from scipy.integrate import solve_ivp
+
+    from socovs_ros.core.drive import Drive
+    from socovs_ros.core.visibility import joint_motions
+    arm = load_scenario(f'{CASES}/a255_border_rot90.yaml').robot
+    robot, q = arm.model, arm.initial_joints
+    rng = np.random.default_rng(5)
+    v0, u, tau = rng.normal(0.0, 0.3, robot.n), rng.normal(0.0, 0.3, robot.n), 0.05
+    a_max = np.array([2.0, 2.0, 2.0, 4.0, 8.0])
+    times = np.linspace(0.0, 0.2, 9)[1:]
+    motions = joint_motions(robot, q, None, (v0, Drive(tau, tuple(a_max))))(u, times)
+    n = robot.n
+    sol = solve_ivp(lambda t, y: np.concatenate((y[n:], np.clip((u - y[n:]) / tau, -a_max, a_max))),
+                    (0.0, 0.2), np.concatenate((q, v0)), t_eval=times, rtol=1e-10, atol=1e-12, max_step=1e-3)
+    T0 = robot.forward(q)
+    for k in range(len(times)):
+        assert np.allclose(motions[k], np.linalg.inv(T0) @ robot.forward(sol.y[:n, k]), atol=1e-7)
+
+
+def test_the_lag_gate_bounds_the_image_motion_of_the_lagged_joint_path():
+    """The lagged path's cheap check: the tool twist's change along a drive's q̇(t) from v0 towards u
+    (first-order, and saturating at a_max) within lag_drift (integrated), and the exact image motion of
+    that path (joint_motions with the lag) within remainder_bound of the linear prediction from the start
+    twist J v0, while the points stay in the region: never exceeded."""
+    from socovs_ros.core.drive import Drive
+    from socovs_ros.core.interaction import pixel_interaction_matrix
+    from socovs_ros.core.visibility import camera_points, image_track, joint_motions, joint_reach, lag_drift
+    from socovs_ros.core.visibility import remainder_bound
+    scenario = load_scenario(f'{CASES}/a255_border_rot90.yaml')
+    arm, camera = scenario.robot, scenario.camera
+    robot, reach = arm.model, joint_reach(arm.model)
+    region = (320.0 / camera.fx, 240.0 / camera.fy)
+    rng = np.random.default_rng(11)
+    checked, H = 0, 0.15
+    for k in range(300):
+        drive = Drive(0.05, (2.0, 2.0, 2.0, 4.0, 8.0) if k % 2 else ())      # saturating, or first-order
+        q = arm.initial_joints + rng.normal(0.0, 0.3, robot.n)
+        v0, u = (rng.normal(0.0, 0.3, robot.n) * rng.uniform(0.05, 1.0) for _ in range(2))
+        linear, angular = lag_drift(reach, v0, u, drive)
+        J0 = robot.camera_jacobian(q)[1]
+        for t in (0.01, 0.05, 0.15):
+            velocity, moved = drive.step(v0.tolist(), u.tolist(), t)
+            change = robot.camera_jacobian(q + np.array(moved))[1] @ np.array(velocity) - J0 @ v0
+            assert np.linalg.norm(change[:3]) <= linear * t * (1.0 + 1e-9)
+            assert np.linalg.norm(change[3:]) <= angular * t * (1.0 + 1e-9)
+        depths = rng.uniform(0.2, 1.0, 4)
+        uv = np.column_stack((rng.uniform(100.0, 540.0, 4), rng.uniform(80.0, 400.0, 4)))
+        bound = remainder_bound(camera, list(1.0 / depths), region, list(J0 @ v0), H, (linear, angular))
+        if bound is None:
+            continue
+        prediction = pixel_interaction_matrix(camera, uv, depths) @ (J0 @ v0)
+        times = np.linspace(0.0, H, 16)[1:]
+        track = image_track(camera, camera_points(camera, uv, depths),
+                            joint_motions(robot, q, None, (v0, drive))(u, times))
+        for t, seen in zip(times, track):
+            xy = (seen.reshape(-1, 2) - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
+            if np.any(np.abs(xy) > region):
+                break
+            remainder = np.abs(seen - uv.reshape(-1) - prediction * t)
+            assert np.all(remainder <= np.array(bound) * (t / H) ** 2 * (1.0 + 1e-9))
+            checked += 1
+    assert checked > 1000
+
+
+def test_the_controller_follows_its_lagging_drive_from_the_commands_sent():
+    """drive_velocity (the lagged path's v0): the first-order drive of τ = drive_lag_s (no acceleration
+    limit) after the commands sent, against scipy's integration of dv/dt = (u - v)/τ; zero after no
+    command (the arm at rest), None without a lag."""
+    from scipy.integrate import solve_ivp
+    scenario = load_scenario(f'{CASES}/a255_border_rot90.yaml')
+    config = scenario.controller.replace(method='soco', space='joint', drive_lag_s=0.05,
+                                         joint_accelerations=())
+    controller = make_controller(config, scenario.camera, scenario.robot.model)
+    rng = np.random.default_rng(2)
+    v = np.zeros(5)
+    for _ in range(6):
+        u = rng.normal(0.0, 0.2, 5)
+        controller.set_previous_command(u)
+        v = solve_ivp(lambda t, y: (u - y) / 0.05, (0.0, config.dt), v, rtol=1e-11, atol=1e-12).y[:, -1]
+        assert np.allclose(controller.drive_velocity, v, atol=1e-8)
+    controller.set_previous_command(None)                   # a stop: the drive slows towards zero
+    v = solve_ivp(lambda t, y: -y / 0.05, (0.0, config.dt), v, rtol=1e-11, atol=1e-12).y[:, -1]
+    assert np.allclose(controller.drive_velocity, v, atol=1e-8)
+    still = make_controller(config.replace(drive_lag_s=0.0), scenario.camera, scenario.robot.model)
+    still.set_previous_command(np.ones(5))
+    assert still.drive_velocity is None
 
 
 def test_the_twist_drift_bounds_the_change_of_the_arms_camera_twist():

@@ -31,21 +31,18 @@ import numpy as np
 
 from socovs_ros.core.camera import PinholeCamera
 from socovs_ros.core.errors import ConfigError, SingularOrientationError
+from socovs_ros.core.drive import Drive
+from socovs_ros.core.inputs import (BadInput, all_finite, checked_depths, checked_features, checked_joints,
+                                    checked_pose)
 from socovs_ros.core.joint_limits import (acceleration_box, acceleration_vector, joint_box, merge_change,
                                           scale_change)
 from socovs_ros.core.robot import RobotModel, damped_least_squares, scale_into_box, singular_values
 from socovs_ros.core.servo import ControllerConfig, ControlOutput, ControlStatus, ServoGoal, ServoMeasurement
 
-#: A pose whose rotation block is further than this from orthonormal (max |RᵀR - I|) is rejected.
-ROTATION_TOLERANCE = 1e-6
 #: Joint space: σ_min(J) below this times σ_max(J) is a singular camera Jacobian ('singular_jacobian').
 SINGULAR_JACOBIAN = 1e-6
 #: the executed velocity of a lagging drive is taken to lie between the commands of this many last ticks
 LAG_TICKS = 3
-
-
-class BadInput(ValueError):
-    """A measurement or goal the controller cannot use; the message is the one-line reason."""
 
 
 class VisualServoController:
@@ -72,6 +69,7 @@ class VisualServoController:
         self.latency_s, self.joint_drift = 0.0, None
         self.previous_command: Optional[np.ndarray] = None   # joint space: q̇ sent last tick (None: zero)
         self._sent = deque(maxlen=LAG_TICKS)  # joint space: the last commands sent (the drive's lag)
+        self.drive_velocity: Optional[np.ndarray] = None   # joint space: the lagging drive's q̇ (None: none)
         self._change = None                   # joint space: this tick's acceleration box, if limited
         self._previous_twist: Optional[list] = None   # camera space: the twist returned last tick
         self.jacobian: Optional[np.ndarray] = None    # joint space: J(q) of the last tick
@@ -117,6 +115,27 @@ class VisualServoController:
         reference of the acceleration limits |q̇ₖ - q̇ₖ₋₁| ≤ a_max Δt and of a lagging drive's motion."""
         self.previous_command = None if qdot is None else np.asarray(qdot, dtype=float).reshape(-1)
         self._sent.append(self._previous())
+        self._follow_drive()
+
+    def _follow_drive(self) -> None:
+        """drive_velocity: the drive's executed q̇ after q̇ₖ₋₁ (zero when none was sent: a stop) held Δt, by
+        `_drive`'s model from the last estimate (zero at first); None without a lag."""
+        drive = self._drive() if self._joint_space else None
+        if drive is None:
+            self.drive_velocity = None
+            return
+        start = np.zeros(self.robot.n) if self.drive_velocity is None else self.drive_velocity
+        moved = drive.step(start.tolist(), self._previous().tolist(), self.config.dt)[0]
+        self.drive_velocity = np.array(moved)
+
+    def _drive(self) -> Optional[Drive]:
+        """Joint space: the arm's drives as the controller models them, None without a lag: D.1 saturating
+        at the joints' a_max, its τ from config.drive_lag_s = Drive.lag (τ, plus Δt/2 when it saturates)."""
+        lag = self.config.drive_lag_s
+        if lag <= 0.0:
+            return None
+        accel = tuple(self._acceleration or ())
+        return Drive(max(0.0, lag - (0.5 * self.config.dt if accel else 0.0)), accel)
 
     def record_stop(self) -> None:
         """This tick the arm was commanded zero (or the fallback's command) instead of this one's."""
@@ -194,7 +213,7 @@ class VisualServoController:
     def _joint_command(self, m: ServoMeasurement, features, depths, pose) -> ControlOutput:
         """The joint-space tick: q̇ in this tick's joint box, and the camera twist J q̇ it produces."""
         robot, config = self.robot, self.config
-        q = _joint_positions(m.joint_positions, robot)
+        q = checked_joints(m.joint_positions, robot)
         J = self.jacobian = robot.camera_jacobian(q, pose=False)[1]
         sv = singular_values(J)
         if not sv[-1] > SINGULAR_JACOBIAN * sv[0]:
@@ -204,9 +223,10 @@ class VisualServoController:
         self._change = None if accel is None else acceleration_box(self._previous(), accel, config.dt)
         lower, upper = joint_box(robot, q, config.dt + self.latency_s, config.joint_limit_margin,
                                  self._drift(), accel, self._change)
+        self._tick_box = (lower, upper)
         qdot, iterations = self._joint_velocity(features, depths, pose, q, J, sv, lower, upper)
         qdot = np.asarray(qdot, dtype=float).reshape(robot.n)
-        if not _all_finite(qdot):
+        if not all_finite(qdot):
             raise ControlFailure(ControlStatus.SOLVER_FAILED,
                                  'the controller produced a non-finite joint velocity')
         # inside the camera velocity box (uniformly, the direction kept), then exactly inside the joint box
@@ -250,7 +270,7 @@ class VisualServoController:
         self._box = (self._v_lower.tolist(), self._v_upper.tolist())
         self._twist_limited = bool(np.isfinite(self._v_upper).any())
         self._acceleration_step = None if self._joint_space else config.acceleration_step()
-        self._tick_box = self._box
+        self._tick_box = self._box       # this tick's command box: the twist's; joint space: q̇'s, per tick
         accel = acceleration_vector(config.joint_accelerations, self.robot.joint_names) \
             if self._joint_space else []
         self._acceleration = accel if any(map(math.isfinite, accel)) else None
@@ -275,10 +295,10 @@ class VisualServoController:
             raise BadInput(f'expected a ServoGoal, got {type(goal).__name__}')
         features = depths = pose = None
         if self.uses_features:
-            features = _features(goal.features_px, None, 'features_px')
-            depths = _depths(goal.depths_m, features.shape[0], 'depths_m')
+            features = checked_features(goal.features_px, None, 'features_px')
+            depths = checked_depths(goal.depths_m, features.shape[0], 'depths_m')
         if self.uses_pose:
-            pose = _pose(goal.camera_pose, 'camera_pose')
+            pose = checked_pose(goal.camera_pose, 'camera_pose')
         return features, depths, pose
 
     def _check_measurement(self, m):
@@ -288,11 +308,11 @@ class VisualServoController:
         features = depths = pose = None
         if self.uses_features:
             n = self._goal_features.shape[0]
-            features = _features(m.features_px, n, 'features_px')
+            features = checked_features(m.features_px, n, 'features_px')
             if self.config.depth_mode != 'desired':
-                depths = _depths(m.depths_m, n, 'depths_m')
+                depths = checked_depths(m.depths_m, n, 'depths_m')
         if self.uses_pose:
-            pose = _pose(m.camera_pose, 'camera_pose')
+            pose = checked_pose(m.camera_pose, 'camera_pose')
         return features, depths, pose
 
 
@@ -336,65 +356,3 @@ def _limited(twist: list, lower: list, upper: list) -> list:
     scale = _box_scale(twist, lower, upper)
     # clipped, and + 0.0: no negative zeros
     return [min(max(value * scale, lo), hi) + 0.0 for value, lo, hi in zip(twist, lower, upper)]
-
-
-# ------------------------------------------------------------------------------------------ checks
-def _features(value, n: Optional[int], name: str) -> np.ndarray:
-    a = _float_array(value, name)
-    if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 1:
-        raise BadInput(f'{name}: expected shape (n, 2), got {a.shape}')
-    if n is not None and a.shape[0] != n:
-        raise BadInput(f'{name}: {a.shape[0]} points but the goal has {n}')
-    if not _all_finite(a):
-        raise BadInput(f'{name}: contains NaN or inf')
-    return a
-
-
-def _depths(value, n: int, name: str) -> np.ndarray:
-    a = _float_array(value, name)
-    if a.shape != (n,):
-        raise BadInput(f'{name}: expected shape ({n},), got {a.shape}')
-    if not all(0.0 < z < math.inf for z in a.tolist()):
-        raise BadInput(f'{name}: every depth must be finite and positive')
-    return a
-
-
-def _pose(value, name: str) -> np.ndarray:
-    T = _float_array(value, name)
-    if T.shape != (4, 4):
-        raise BadInput(f'{name}: expected a 4x4 transform, got shape {T.shape}')
-    flat = T.ravel().tolist()
-    if not all(map(math.isfinite, flat)):
-        raise BadInput(f'{name}: contains NaN or inf')
-    a, b, c, _, d, e, f, _, g, h, i, _ = flat[:12]
-    # columns orthonormal and det = +1: a proper rotation
-    gram = (a * a + d * d + g * g - 1.0, b * b + e * e + h * h - 1.0, c * c + f * f + i * i - 1.0,
-            a * b + d * e + g * h, a * c + d * f + g * i, b * c + e * f + h * i,
-            a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) - 1.0)
-    if max(map(abs, gram)) > ROTATION_TOLERANCE:
-        raise BadInput(f'{name}: the rotation block is not a rotation matrix')
-    return T
-
-
-def _joint_positions(value, robot: RobotModel) -> np.ndarray:
-    if value is None:
-        raise BadInput('joint_positions: missing (joint space needs the joint positions)')
-    q = _float_array(value, 'joint_positions')
-    if q.shape != (robot.n,):
-        raise BadInput(f'joint_positions: expected {robot.n} values ({", ".join(robot.joint_names)}), '
-                       f'got shape {q.shape}')
-    if not _all_finite(q):
-        raise BadInput('joint_positions: contains NaN or inf')
-    return q
-
-
-def _all_finite(a: np.ndarray) -> bool:
-    """No NaN or inf in a (plain floats: faster than np.isfinite on a few numbers)."""
-    return all(map(math.isfinite, a.ravel().tolist()))
-
-
-def _float_array(value, name: str) -> np.ndarray:
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise BadInput(f'{name}: not numeric') from None

@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass
 from typing import Sequence, Tuple
 
+import numpy as np
+
 #: rad/s (m/s): a velocity loop this close to its command holds it exactly (the exponential's tail would
 #: otherwise creep forever: an arm commanded zero comes to rest, as a real drive does, within
 #: τ ln(v / SETTLED) of the zero: 0.7 s from 1 rad/s at τ = 50 ms)
@@ -39,6 +41,25 @@ class Drive:
         and the saturated drive ramps down at a_max, half a tick behind; see core.controllers)."""
         saturates = any(math.isfinite(a) for a in self.acceleration)
         return self.time_constant_s + (0.5 * dt if saturates else 0.0)
+
+    def displacements(self, v, u, times) -> np.ndarray:
+        """(N, n): ∫₀ᵗ v dt of every joint at each of the N times under the held command u, from v (the
+        closed form of drive_step, for many times at once: the saturated ramp, then the exponential)."""
+        v, u = np.asarray(v, dtype=float), np.asarray(u, dtype=float)
+        t = np.asarray(times, dtype=float)[:, None]
+        tau = self.time_constant_s
+        a = np.asarray(self.acceleration or (math.inf,) * len(u), dtype=float)
+        error = u - v
+        with np.errstate(invalid='ignore'):
+            ramp = np.where(np.isfinite(a) & (np.abs(error) > a * tau), (np.abs(error) - a * tau) / a, 0.0)
+        slope = np.where(ramp > 0.0, np.copysign(np.where(np.isfinite(a), a, 0.0), error), 0.0)
+        r = np.minimum(t, ramp)
+        moved = v * r + 0.5 * slope * r * r
+        h = t - r
+        rest = u - (v + slope * ramp)              # the error left for the exponential
+        if tau <= 0.0:
+            return moved + u * h
+        return moved + u * h + rest * tau * np.expm1(-h / tau)
 
     def step(self, v: Sequence[float], u: Sequence[float], h: float) -> Tuple[list, list]:
         """(executed velocity after h s, displacement over them) per joint under the held command u."""

@@ -141,3 +141,18 @@ def scale_change(previous, desired, lower, upper) -> np.ndarray:
         elif p + c < lo and c < 0.0:
             scale = min(scale, max(0.0, (lo - p) / c))
     return previous + scale * change
+
+
+def braking_commands(previous, step, lower, upper) -> list:
+    """The braking commands of a box [lower, upper] that excludes zero (none when it holds zero or step,
+    the acceleration box's half-width, is None): the box's point nearest zero (the hardest braking), then
+    the previous command slowed along its own path (the path it was kept visible on) as far as the box
+    allows."""
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    nearest = np.clip(0.0, lower, upper)
+    if step is None or not nearest.any():
+        return []
+    previous = np.asarray(previous, dtype=float)
+    moving = np.abs(previous) > 0.0
+    slowed = max(0.0, 1.0 - float(np.min(np.asarray(step)[moving] / np.abs(previous[moving]))))
+    return [nearest, np.clip(slowed * previous, lower, upper)]

@@ -265,7 +265,8 @@ class RobustSocoController(SocoController):
         self._history.append(np.asarray(command, dtype=float).copy())
         del self._history[:-HISTORY]
         if out.status == 'ok' and self._rate is not None:
-            self._rate = scaled_rate(self._rate, self._kappa)
+            base = None if self.base_twist is None else self.error_cone_ratio(m, self.base_twist)
+            self._rate = scaled_rate(self._rate, self._kappa, 1.0 if base is None else base)
             out.reduced_rate = self._rate > self.config.error_reduction_rate
             out.achieved_rate = self._rate
             notes = [f'reduced rate: lambda {self._rate:.6g} (the configured '

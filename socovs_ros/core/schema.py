@@ -132,7 +132,8 @@ CONTROLLER = (
          'limits'),
     Spec('drive_lag_s', 0.0, 'joint space: the arm\'s drives travel this long (s) at their velocity beyond '
          'their commands once these stop (a first-order velocity loop: its time constant, plus half a tick '
-         'when it saturates at max_acceleration); counted in the position limits; 0: an ideal drive',
+         'when it saturates at max_acceleration); counted in the position limits, and SOCO checks '
+         'visibility along the motion through a drive of this time constant too; 0: an ideal drive',
          (0.0, 1.0)),
     Spec('joint_state_timeout', 0.1, 'joint space: joint_states older (by header stamp) than this (s), or '
          'stamped in the future, stop the arm: lost', (0.001, 2.0)),

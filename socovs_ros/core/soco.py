@@ -1,5 +1,8 @@
 """SOCO visual servoing (Nematollahi, Vakanski, Janabi-Sharifi; eqs. 3.16-3.23): the controller.
 
+Size: one controller in both spaces: each tick's data, its cone program and the visibility step around
+it, wired together; the rules themselves live in core.cone_program, core.visibility and core.joint_limits.
+
 Each tick solves the cone program of core.cone_program (the rows (3.16)-(3.23), their scaling and the
 solver) on the tick's e_c = P - P* (eq. 2.4, angles wrapped), G = G_c (eq. 2.9, core.pose), e_s = s - s*
 in pixels and L the pixel interaction matrix of config.depth_mode (core.interaction).
@@ -48,8 +51,9 @@ from socovs_ros.core.errors import SingularOrientationError
 from socovs_ros.core.interaction import pixel_interaction_matrix, servo_interaction_matrix
 from socovs_ros.core.pose import pose_error, pose_jacobian, pose_vector
 from socovs_ros.core.servo import ControlOutput, ControlStatus, ServoMeasurement
+from socovs_ros.core.joint_limits import braking_commands
 from socovs_ros.core.visibility import (PRE_TIGHTENING, Window, camera_points, joint_motions, joint_reach,
-                                        keep_inside, twist_drift, twist_gate, twist_motions)
+                                        keep_inside, lag_drift, twist_drift, twist_gate, twist_motions)
 
 #: ‖[e_c; w e_s]‖ below this is "at the goal": zero twist, status 'ok'.
 CONVERGED_NORM = 1e-12
@@ -89,11 +93,13 @@ class SocoController(VisualServoController):
         self._problem = self._boxed = None
         self._box_bound = False               # the last joint-space tick needed the box rows
         self._tighten, self._kappa = None, 1.0     # core.visibility's (3.22) tightening, its scale-down
+        self.base_twist = None                     # the twist κ blended from (None: zero; keep_inside)
+        self._braked = False                       # the scaled tick's box did not hold zero
         self._remainder = None                     # the last command's remainder bound (px)
         super().__init__(config, camera, robot)
 
     def compute(self, m: ServoMeasurement) -> ControlOutput:
-        self._kappa = 1.0
+        self._kappa, self.base_twist, self._braked = 1.0, None, False
         out = super().compute(m)
         if self._kappa < 1.0 and out.status == ControlStatus.OK:
             out.reason = '; '.join(filter(None, (out.reason, self.scaled_note())))
@@ -103,7 +109,11 @@ class SocoController(VisualServoController):
         """The reason's note when core.visibility scaled this tick's command down ('' when it did not)."""
         if self._kappa >= 1.0:
             return ''
-        return f'visibility along the motion: command scaled by {self._kappa:.3g}'
+        if self.base_twist is not None:
+            towards = 'the braking command'
+        else:
+            towards = 'zero, outside the acceleration box' if self._braked else 'zero'
+        return f'visibility along the motion: command scaled by {self._kappa:.3g} towards {towards}'
 
     @property
     def alpha(self):
@@ -196,9 +206,13 @@ class SocoController(VisualServoController):
             L = data[3] if self.config.depth_mode == 'current' else \
                 pixel_interaction_matrix(self.camera, features, used)
             window.gate = twist_gate(window, L, used)
-        twist, iterations, self._kappa = keep_inside(
-            window, first, lambda: self._solve_tick(features, depths, *data), self._set_tightening, tightened)
+        floors = self._floors()
+        twist, iterations, self._kappa, base = keep_inside(
+            window, first, lambda: self._solve_tick(features, depths, *data), self._set_tightening, tightened,
+            floors)
+        self._braked = bool(floors)
         self._remainder = window.remainder if self._kappa == 1.0 else None
+        self.base_twist = base
         return twist.tolist(), iterations
 
     def _first_solve(self, solve, n_points: int, predicted: bool):
@@ -232,18 +246,37 @@ class SocoController(VisualServoController):
         offset = self._pending_joints()   # the latency: the pending motion, or this command acting longer
         motions = joint_motions(self.robot, q, offset)
         horizon = self.config.dt + self._coasting() + (self.latency_s if offset is None else 0.0)
+        drive = None if self.drive_velocity is None else self._drive()
+        lagged = None if drive is None else joint_motions(self.robot, q, offset, (self.drive_velocity, drive))
         window = self._window(features, depths, horizon, motions,
-                              None if offset is None else motions(np.zeros(self.robot.n), np.zeros(1))[0])
+                              None if offset is None else motions(np.zeros(self.robot.n), np.zeros(1))[0],
+                              lagged)
         reach = joint_reach(self.robot)
         if reach is not None and offset is None:
             used = self._goal_depths if depths is None else depths
             J = self.jacobian
-            window.gate = twist_gate(window, pixel_interaction_matrix(self.camera, features, used), used,
-                                     lambda qdot: J @ qdot, lambda qdot: twist_drift(reach, qdot.tolist()))
-        qdot, iterations, self._kappa = keep_inside(window, first, solve, self._set_tightening, tightened)
+            L = pixel_interaction_matrix(self.camera, features, used)
+            window.gate = twist_gate(window, L, used, lambda qdot: J @ qdot,
+                                     lambda qdot: twist_drift(reach, qdot.tolist()))
+            if lagged is not None:      # from the drive's velocity now, its change bounded (lag_drift)
+                start = self.drive_velocity
+                window.lag_gate = twist_gate(window, L, used, lambda qdot: J @ start,
+                                             lambda qdot: lag_drift(reach, start, qdot, drive), records=False)
+        floors = self._floors()
+        qdot, iterations, self._kappa, base = keep_inside(window, first, solve, self._set_tightening,
+                                                          tightened, floors)
+        self._braked = bool(floors)
         self._remainder = window.remainder if self._kappa == 1.0 else None
-        return ControlOutput(outputs[-1].twist * self._kappa, ControlStatus.OK, '', 0.0, int(iterations),
-                             qdot)
+        self.base_twist = None if base is None else self.jacobian @ base
+        return ControlOutput(self.jacobian @ qdot, ControlStatus.OK, '', 0.0, int(iterations), qdot)
+
+    def _floors(self) -> list:
+        """core.joint_limits.braking_commands of this tick's box (camera space: the twist's; joint space:
+        q̇'s) from the last command, for keep_inside's blend."""
+        if self._joint_space:
+            step = None if self._acceleration is None else np.asarray(self._acceleration) * self.config.dt
+            return braking_commands(self._previous(), step, *self._tick_box)
+        return braking_commands(self._previous_twist or np.zeros(6), self._acceleration_step, *self._tick_box)
 
     def _coasting(self) -> float:
         """Joint space: how much longer than the tick the arm may keep moving after this command (s): a
@@ -255,14 +288,15 @@ class SocoController(VisualServoController):
             coasting += 0.5 * float(np.max(np.minimum(speed, self.robot.velocity) / self._acceleration))
         return coasting
 
-    def _window(self, features, depths, horizon, motions, start=None) -> Window:
+    def _window(self, features, depths, horizon, motions, start=None, lagged=None) -> Window:
         """core.visibility's exact prediction of this tick over `horizon` s (believed points and bounds)."""
         points = camera_points(self.camera, features, self._goal_depths if depths is None else depths)
         s_lo, s_hi = image_limits(tuple(self.config.image_bounds), len(features))
         spread = self._bounds_spread()
         if spread is not None:
             s_lo, s_hi = s_lo + spread[1], s_hi - spread[0]
-        return Window(self.camera, points, s_lo, s_hi, horizon, motions, self._worst_case(), start, features)
+        return Window(self.camera, points, s_lo, s_hi, horizon, motions, self._worst_case(), start, features,
+                      lagged)
 
     def _set_tightening(self, hi, lo) -> None:
         """core.visibility's tightening of (3.22) for this tick's next solves (None: none)."""

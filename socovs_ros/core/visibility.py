@@ -12,11 +12,14 @@ command acts (Δt, plus the joint delay), and compares them with the bounds less
 motion between samples (SAG_SAFETY × h²/8 |ü|, |ü| h² from the samples' second differences) and, robust,
 less the worst-case model error of (3.22) (noise_px + R |D + v t|). `overshoot` is how far each
 coordinate passes its bound; `keep_inside` (the controllers' step) tightens (3.22) by it and re-solves
-at most ROUNDS times, then scales the command down along its own direction to the largest κ whose motion
-is inside: a constant twist or q̇ scaled by κ moves along the same path, only slower, so the motion
-of κ·command over the window is the motion of the command over κ of it (`first_exit`), and κ = 0 (no
-motion of this command) is inside by construction (a coordinate already past its bound has the bound
-relaxed to where it starts). So the step always ends, after at most ROUNDS + 1 + SCALE_STEPS checks.
+at most ROUNDS times, then moves the command towards the least motion the acceleration box allows (the
+box's point nearest zero: what the drive does when asked to stop) to the largest κ whose motion is inside
+(`Window.blend`, bisection) when that least motion is inside; otherwise (and without a floor) it scales
+the command down along its own direction to the largest κ whose motion is inside: a constant twist or
+q̇ scaled by κ moves along the same path, only slower, so the motion of κ·command over the window is the
+motion of the command over κ of it (`first_exit`), and κ = 0 (no motion of this command) is inside by
+construction (a coordinate already past its bound has the bound relaxed to where it starts). So the step
+always ends, after at most ROUNDS + 1 + 2 SCALE_STEPS + 1 checks.
 """
 import functools
 import math
@@ -97,6 +100,19 @@ def twist_drift(reach: tuple, qdot) -> tuple:
     return linear, angular
 
 
+def lag_drift(reach: tuple, start, qdot, drive) -> tuple:
+    """(‖v̇‖, ‖ω̇‖) bounds of the tool twist J(q(t)) q̇(t) on the path of a core.drive.Drive from q̇(0) = v₀
+    = start towards the command q̇ (revolute chain; q̇ᵢ(t) stays between v₀ᵢ and q̇ᵢ): `twist_drift` at
+    each joint's larger speed of the two, plus ‖J q̈‖ ≤ Σ |q̈ᵢ| (Dᵢ, 1), |q̈ᵢ| ≤ min(|v₀ᵢ - q̇ᵢ|/τ, a_max)."""
+    start, qdot = np.asarray(start, dtype=float), np.asarray(qdot, dtype=float)
+    linear, angular = twist_drift(reach, np.maximum(np.abs(start), np.abs(qdot)).tolist())
+    tau = drive.time_constant_s
+    rates = np.abs(start - qdot) / tau if tau > 0.0 else np.full(len(qdot), np.inf)
+    if drive.acceleration:
+        rates = np.minimum(rates, drive.acceleration)
+    return linear + float(rates @ np.asarray(reach)), angular + float(rates.sum())
+
+
 def camera_points(camera, features: np.ndarray, depths: np.ndarray) -> np.ndarray:
     """The believed 3-D points (n, 3) in the camera frame: Z K⁻¹ [u, v, 1]."""
     xy = camera.pixel_to_normalized(features)
@@ -125,9 +141,11 @@ def twist_motions(twist, times: np.ndarray, start: Optional[np.ndarray] = None) 
     return out if start is None else start @ out
 
 
-def joint_motions(robot, q: np.ndarray, offset: Optional[np.ndarray] = None) -> Callable:
-    """motions(q̇, times) -> (N, 4, 4): T(q)⁻¹ T(q + D + q̇ t), the camera's motion under a constant q̇ from
-    q moved by D = offset (the pending motion; None: 0) (forward kinematics; T(q)⁻¹ computed once)."""
+def joint_motions(robot, q: np.ndarray, offset: Optional[np.ndarray] = None, lag=None) -> Callable:
+    """motions(q̇, times) -> (N, 4, 4): T(q)⁻¹ T(q + D + d(t)), the camera's motion under the command q̇
+    from q moved by D = offset (the pending motion; None: 0): d(t) = q̇ t, or with lag = (v₀, drive) the
+    displacement of a core.drive.Drive whose velocity v₀ now follows q̇ (D.1: the saturated ramp, then
+    the exponential) (forward kinematics, T(q)⁻¹ computed once)."""
     inverse = []
     start = q if offset is None else q + offset
 
@@ -137,7 +155,10 @@ def joint_motions(robot, q: np.ndarray, offset: Optional[np.ndarray] = None) -> 
             inverse.append(np.eye(4))
             inverse[0][:3, :3] = T0[:3, :3].T
             inverse[0][:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
-        return inverse[0] @ np.array([robot.forward(start + qdot * t) for t in times.tolist()])
+        if lag is None:
+            return inverse[0] @ np.array([robot.forward(start + qdot * t) for t in times.tolist()])
+        moved = start + lag[1].displacements(lag[0], qdot, times)
+        return inverse[0] @ np.array([robot.forward(position) for position in moved])
     return motions
 
 
@@ -173,13 +194,15 @@ class Window:
     """One tick's exact prediction: the believed points, the bounds (s_lo, s_hi) tiled (2n,), the window
     `horizon` (s) a command acts, `motions(command, times)` -> (N, 4, 4) the camera's motion from the
     start of the command, and robust `worst(command, times)` -> (N, 2n) the model error (3.22) covers
-    (command None: no command, the error of the pending motion alone)."""
+    (command None: no command, the error of the pending motion alone). `lagged`: a second motion of the
+    same command (joint space: through the lagging drive), checked as well; the gate proves `motions`'s."""
 
     def __init__(self, camera, points: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray, horizon: float,
                  motions: Callable, worst: Optional[Callable] = None, start: Optional[np.ndarray] = None,
-                 features: Optional[np.ndarray] = None):
+                 features: Optional[np.ndarray] = None, lagged: Optional[Callable] = None):
         self.camera, self.points, self.horizon = camera, points, horizon
-        self.motions, self.worst, self.gate = motions, worst, None
+        self.paths = (motions,) if lagged is None else (motions, lagged)
+        self.worst, self.gate, self.lag_gate = worst, None, None     # the cheap checks of the two paths
         self.remainder = None        # the gate's largest remainder bound (px) of the last command it saw
         if start is None and features is not None:       # the believed points project to the features
             origin = np.asarray(features, dtype=float).reshape(-1)
@@ -194,16 +217,26 @@ class Window:
         self.origin = origin
 
     def certainly_inside(self, command) -> bool:
-        """The cheap check first (`gate`, e.g. `twist_gate`): True when it proves the motion inside."""
-        return self.gate is not None and self.gate(command)
+        """The cheap checks first (`gate`, `lag_gate`, e.g. `twist_gate`): True when they prove every path
+        inside."""
+        return not self._unproven(command)
 
-    def excess(self, command, fraction: float = 1.0, samples: int = SAMPLES) -> np.ndarray:
+    def _unproven(self, command) -> tuple:
+        """The paths whose cheap check does not prove them inside."""
+        return tuple(path for path, gate in zip(self.paths, (self.gate, self.lag_gate))
+                     if gate is None or not gate(command))
+
+    def excess(self, command, fraction: float = 1.0, samples: int = SAMPLES, paths=None) -> np.ndarray:
         """(N, 2n, 2): how far each coordinate of each of N = `samples` samples passes its upper / lower
-        bound (px, > 0 outside), the sag margin and the robust model error included; `fraction` scales
-        the command."""
+        bound (px, > 0 outside), the sag margin and the robust model error included, the worst of the
+        `paths` (default all); `fraction` scales the command."""
         command = np.asarray(command, dtype=float) * fraction
+        excesses = [self._path_excess(motions, command, samples) for motions in (paths or self.paths)]
+        return excesses[0] if len(excesses) == 1 else np.maximum.reduce(excesses)
+
+    def _path_excess(self, motions: Callable, command: np.ndarray, samples: int) -> np.ndarray:
         times = sample_times(self.horizon, samples)
-        moved = image_track(self.camera, self.points, self.motions(command, times[1:]))
+        moved = image_track(self.camera, self.points, motions(command, times[1:]))
         if not np.isfinite(moved[0, 0]):
             return np.full((samples, moved.shape[1], 2), np.inf)
         track = np.concatenate((self.origin[None, :], moved))
@@ -220,11 +253,16 @@ class Window:
 
     def overshoot(self, command) -> np.ndarray:
         """(2n, 2): the largest excess of each coordinate over the window (upper, lower); from the coarse
-        samples when they find every coordinate inside."""
-        if self.certainly_inside(command):
-            return np.full((len(self.hi), 2), -1.0)
-        coarse = self.excess(command, samples=COARSE_SAMPLES).max(axis=0)
-        return coarse if coarse.max() <= 0.0 else self.excess(command).max(axis=0)
+        samples when they find every coordinate inside (not on the lagged path, whose velocity changes
+        fastest at the start: its sag between two samples is not their second difference)."""
+        over = np.full((len(self.hi), 2), -1.0)
+        for path in self._unproven(command):
+            coarse = None if path is not self.paths[0] else \
+                self.excess(command, samples=COARSE_SAMPLES, paths=(path,)).max(axis=0)
+            fine = coarse if coarse is not None and coarse.max() <= 0.0 else \
+                self.excess(command, paths=(path,)).max(axis=0)
+            over = np.maximum(over, fine)
+        return over
 
     def first_exit(self, command, fraction: float) -> Optional[int]:
         """The first sample (1..SAMPLES) of fraction·command that passes a bound, None if none does."""
@@ -244,12 +282,30 @@ class Window:
                 return 0.0
         return kappa if self.first_exit(command, kappa) is None else 0.0
 
+    def blend(self, command, floor) -> Optional[float]:
+        """The largest κ found by SCALE_STEPS bisections with floor + κ (command - floor) inside over the
+        window, or None when the floor's own motion (κ = 0) is not inside."""
+        command, floor = np.asarray(command, dtype=float), np.asarray(floor, dtype=float)
+        if self.excess(floor).max() > 0.0:
+            return None
+        inside, outside = 0.0, 1.0
+        for _ in range(SCALE_STEPS):
+            kappa = 0.5 * (inside + outside)
+            if self.excess(floor + kappa * (command - floor)).max() > 0.0:
+                outside = kappa
+            else:
+                inside = kappa
+        return inside
 
-def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray, twist_of=None, drift_of=None) -> Callable:
+
+def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray, twist_of=None, drift_of=None,
+               records: bool = True) -> Callable:
     """gate(twist) -> bool for a constant twist from the measurement (no pending motion): the linear
     prediction L ξ t plus `remainder_bound` (plus the robust model error at t = 0 and t = H) is inside
     every relaxed bound at both ends of the window; each side is convex in t, so it is inside throughout,
-    and by continuation the points never reach the bounds' region, where the remainder bound holds."""
+    and by continuation the points never reach the bounds' region, where the remainder bound holds.
+    twist_of(command), drift_of(command): the start twist and its drift bound (default: the command, 0);
+    records: the remainder bound is kept as window.remainder (the next tick's pre-tightening)."""
     camera, H = window.camera, window.horizon
     lo, hi = window.region
     region = (max(camera.cx - min(lo[0::2]), max(hi[0::2]) - camera.cx) / camera.fx,
@@ -262,7 +318,8 @@ def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray, twist_of=None,
         twist = np.asarray(command if twist_of is None else twist_of(command), dtype=float)
         drift = (0.0, 0.0) if drift_of is None else drift_of(command)
         remainder = remainder_bound(camera, inverse_depths, region, twist.tolist(), H, drift)
-        window.remainder = None if remainder is None else max(remainder)
+        if records:
+            window.remainder = None if remainder is None else max(remainder)
         if remainder is None:
             return False
         hi, lo = room_hi, room_lo
@@ -276,21 +333,24 @@ def twist_gate(window: Window, L: np.ndarray, depths: np.ndarray, twist_of=None,
     return gate
 
 
-def keep_inside(window: Window, first, solve: Callable, set_tightening: Callable, tightened: float = 0.0):
-    """(command, iterations, κ) with the exact motion of command inside `window` (module docstring).
+def keep_inside(window: Window, first, solve: Callable, set_tightening: Callable, tightened: float = 0.0,
+                floors=()):
+    """(command, iterations, κ, base) with the exact motion of command inside `window` (module docstring).
 
     first = (command, iterations) of the tick's program as solved (with (3.22) tightened by `tightened`
     px); solve() -> (command, iterations) solves it again after set_tightening(hi, lo) (px arrays, or
-    None) tightened its (3.22). κ < 1: the command was scaled down by κ."""
+    None) tightened its (3.22). κ < 1: the command was moved to base + κ (command - base), base the first
+    of `floors` (commands of the acceleration box: a box, convex, holds the blend) whose own motion is
+    inside, else None: scaled along its direction towards zero (which may leave that box)."""
     command, iterations = np.asarray(first[0], dtype=float), first[1]
     if window.certainly_inside(command):
-        return command, iterations, 1.0
+        return command, iterations, 1.0, None
     tight = np.full((len(window.hi), 2), float(tightened))
     try:
         for _ in range(ROUNDS):
             over = window.overshoot(command)
             if over.max() <= 0.0:
-                return command, iterations, 1.0
+                return command, iterations, 1.0, None
             if not np.all(np.isfinite(over)):
                 break
             tight += np.where(over > 0.0, over + SAFETY_PX, 0.0)
@@ -302,10 +362,15 @@ def keep_inside(window: Window, first, solve: Callable, set_tightening: Callable
             command, iterations = np.asarray(candidate, dtype=float), iterations + more
     finally:
         set_tightening(None, None)
+    for base in floors:
+        kappa = window.blend(command, base)
+        if kappa is not None:
+            return base + kappa * (command - base), iterations, kappa, base
     kappa = window.scale(command)
-    return command * kappa, iterations, kappa
+    return command * kappa, iterations, kappa, None
 
 
-def scaled_rate(rate: float, kappa: float) -> float:
-    """The decrease κ·command still guarantees: ‖E + κ J d‖ ≤ (1 - κ) σ + κ λ σ (convexity)."""
-    return 1.0 - kappa * (1.0 - rate) if kappa < 1.0 else rate
+def scaled_rate(rate: float, kappa: float, base_rate: float = 1.0) -> float:
+    """The decrease base + κ (command - base) still guarantees: ‖E + J (b + κ (d - b))‖ ≤ (1 - κ) ρ_b σ
+    + κ λ σ (convexity; ρ_b = ‖E + J b‖ / σ, 1 for b = 0)."""
+    return (1.0 - kappa) * base_rate + kappa * rate if kappa < 1.0 else rate

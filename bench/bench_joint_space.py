@@ -131,11 +131,12 @@ def run():
         rows.append(f'| {name} | {len(times["joint"])} | {j:.0f} | {c:.0f} | {j / c:.2f} |')
     joint, camera = np.median(joint_all) * 1e6, np.median(camera_all) * 1e6
     ratio = joint / camera
-    lag_rows, lagged, still = lag_table()
+    lag_rows, lagged, still, worst = lag_table()
     checks = {f'FK + Jacobian ≤ {FK_RATIO_TARGET:g}x pinocchio (medians)': fk <= FK_RATIO_TARGET * pin,
               f'joint-space SOCO tick ≤ {RATIO_TARGET:g}x camera-space (medians)': ratio <= RATIO_TARGET,
               f'the tick checking the lagging drive too ≤ {RATIO_TARGET:g}x without (medians)':
-                  lagged <= RATIO_TARGET * still}
+                  lagged <= RATIO_TARGET * still,
+              f'... and on each run of that table (worst {worst:.2f}x)': worst <= RATIO_TARGET}
     lines = [
         '## Joint-space SOCO on the A255 (bench/bench_joint_space.py)', '',
         f'Forward kinematics + tool-frame Jacobian of the 5-joint A255 chain, {FK_CALLS:,} random '
@@ -157,9 +158,9 @@ def run():
 
 
 def lag_table(runs=tuple((name, ()) for name in A255_CASES) + (('a255_border_rot90', ROBUST),)):
-    """(rows, median µs with the lag, without) of `paired_ticks(..., lag=True)` over the A255 cases, and
-    robust SOCO (ROBUST) on the border case."""
-    rows, lagged, still = [], [], []
+    """(rows, median µs with the lag, without, the largest ratio of a run) of `paired_ticks(..., lag=True)`
+    over the A255 cases, and robust SOCO (ROBUST) on the border case."""
+    rows, lagged, still, worst = [], [], [], 0.0
     for name, overrides in runs:
         times = paired_ticks(name, lag=True, overrides=overrides)
         lagged += times['lag']
@@ -167,7 +168,8 @@ def lag_table(runs=tuple((name, ()) for name in A255_CASES) + (('a255_border_rot
         a, b = np.median(times['lag']) * 1e6, np.median(times['no lag']) * 1e6
         label = f'{name}, robust (latency 0.02 s)' if overrides else name
         rows.append(f'| {label} | {len(times["lag"])} | {a:.0f} | {b:.0f} | {a / b:.2f} |')
-    return rows, float(np.median(lagged) * 1e6), float(np.median(still) * 1e6)
+        worst = max(worst, a / b)
+    return rows, float(np.median(lagged) * 1e6), float(np.median(still) * 1e6), worst
 
 
 if __name__ == '__main__':

@@ -41,6 +41,9 @@ SAFETY_PX = 0.01
 #: the next tick's first solve is tightened by this times the remainder bound of the last accepted
 #: command (nominal ticks), so that its solution usually passes the cheap gate at once
 PRE_TIGHTENING = 1.25
+#: the lagged path's first check (its velocity changes fastest at the start, where 2 samples' second
+#: difference misses the sag: checked so, the demo's settings with bounds went 0.6 px past them)
+LAG_SAMPLES = 6
 #: tighten-and-re-solve rounds before the command is scaled down
 ROUNDS = 3
 #: scale-down steps before the command is dropped (κ = 0)
@@ -253,12 +256,11 @@ class Window:
 
     def overshoot(self, command) -> np.ndarray:
         """(2n, 2): the largest excess of each coordinate over the window (upper, lower); from the coarse
-        samples when they find every coordinate inside (not on the lagged path, whose velocity changes
-        fastest at the start: its sag between two samples is not their second difference)."""
+        samples when they find every coordinate inside (COARSE_SAMPLES, the lagged path LAG_SAMPLES)."""
         over = np.full((len(self.hi), 2), -1.0)
         for path in self._unproven(command):
-            coarse = None if path is not self.paths[0] else \
-                self.excess(command, samples=COARSE_SAMPLES, paths=(path,)).max(axis=0)
+            coarse = self.excess(command, samples=COARSE_SAMPLES if path is self.paths[0] else LAG_SAMPLES,
+                                 paths=(path,)).max(axis=0)
             fine = coarse if coarse is not None and coarse.max() <= 0.0 else \
                 self.excess(command, paths=(path,)).max(axis=0)
             over = np.maximum(over, fine)

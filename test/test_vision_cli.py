@@ -110,7 +110,7 @@ def test_a_tracker_option_flag_changes_what_is_found(image_file, tmp_path):
 
 
 @pytest.mark.parametrize('flags, message', [
-    (('--min-area-px', '-1'), 'min_area_px: -1.0 is out of range [0, 1e+07]'),
+    (('--min-area-px', '-1'), 'min_area_px: must lie in [0, 1e+07], got -1.0'),
     (('--block-size', '10'), 'block_size: expected an odd integer >= 3'),
     (('--edge-px', '2.5'), "argument --edge-px: invalid int value: '2.5'"),
     (('--correct-perspective-bias', 'maybe'), 'argument --correct-perspective-bias: invalid'),

@@ -39,13 +39,13 @@ def test_every_option_is_a_spec_with_the_dataclass_default_and_type():
 
 
 @pytest.mark.parametrize('values, message', [
-    ({'min_area_px': -1.0}, r'min_area_px: -1.0 is out of range \[0, 1e\+07\]'),
-    ({'max_axis_ratio': 0.5}, 'max_axis_ratio: 0.5 is out of range'),
+    ({'min_area_px': -1.0}, r'min_area_px: must lie in \[0, 1e\+07\], got -1.0'),
+    ({'max_axis_ratio': 0.5}, r'max_axis_ratio: must lie in \[1, .*\], got 0.5'),
     ({'edge_px': 2.5}, 'edge_px: expected an integer'),
     ({'block_size': 10}, 'block_size: expected an odd integer'),
     ({'pose_method': 'dlt'}, 'pose_method: expected one of auto'),
     ({'correct_perspective_bias': 1}, 'correct_perspective_bias: expected true or false'),
-    ({'min_contrast': float('nan')}, 'min_contrast: nan is out of range'),
+    ({'min_contrast': float('nan')}, 'min_contrast: expected a number, got nan'),
 ])
 def test_a_bad_value_is_refused_with_its_reason(values, message):
     with pytest.raises(ConfigError, match=message):

@@ -300,8 +300,9 @@ def nearest(key: str, known: Iterable[str]) -> str:
 
 
 def check_value(spec: Spec, value, where: str = ''):
-    """The value as the parameter's type (int as float), or ConfigError: of the default's type, within
-    the range, one of the choices; an array of numbers (of booleans for a boolean list)."""
+    """The value as the parameter's type (an int for an integer parameter, a number as float for a float
+    one), or ConfigError: of the default's type, within the range, one of the choices; an array of
+    numbers (of booleans for a boolean list). Every node's, scenario's and tool's check of a value."""
     where = where or spec.name
     default, number = spec.default, (int, float)
     if default is ARRAY or isinstance(default, list):
@@ -315,14 +316,17 @@ def check_value(spec: Spec, value, where: str = ''):
         return list(value) if flags else [float(v) for v in value]
     if isinstance(default, bool) or isinstance(default, str):
         if not isinstance(value, type(default)) or (spec.choices and value not in spec.choices):
-            expected = f'one of {", ".join(spec.choices)}' if spec.choices else type(default).__name__
+            expected = f'one of {", ".join(spec.choices)}' if spec.choices else \
+                'true or false' if isinstance(default, bool) else 'a string'
             raise ConfigError(f'{where}: expected {expected}, got {value!r}')
         return value
-    if isinstance(value, bool) or not isinstance(value, number) or not math.isfinite(value):
-        raise ConfigError(f'{where}: expected a number, got {value!r}')
+    integer = isinstance(default, int)
+    if isinstance(value, bool) or not isinstance(value, number) or not math.isfinite(value) or \
+            (integer and not float(value).is_integer()):
+        raise ConfigError(f'{where}: expected {"an integer" if integer else "a number"}, got {value!r}')
     if spec.range is not None and not spec.range[0] <= value <= spec.range[1]:
         raise ConfigError(f'{where}: must lie in [{spec.range[0]:g}, {spec.range[1]:g}], got {value!r}')
-    return float(value)
+    return int(value) if integer else float(value)
 
 
 def check_parameters(node: str, values: dict) -> dict:

@@ -13,7 +13,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 
 from socovs_ros.core.errors import ConfigError
-from socovs_ros.core.schema import ARRAY, Spec, check_known
+from socovs_ros.core.schema import ARRAY, Spec, check_known, check_value
 
 
 def descriptor(spec: Spec) -> ParameterDescriptor:
@@ -65,7 +65,7 @@ class LiveParameters:
             return SetParametersResult(successful=True)
         try:
             for name, value in changes.items():
-                check_choice(self.specs[name], value)
+                check_declared(self.specs[name], value)
             self._build({**self.values, **changes})
             problem = self._change_problem(self.values, changes) if self._change_problem else ''
             if problem:
@@ -95,15 +95,16 @@ def declare(node, specs: Sequence[Spec]) -> Dict[str, Any]:
         raise ConfigError(one_line(error)) from None
     values = {p.name: plain(p.value) for p in declared}
     for spec in specs:
-        check_choice(spec, values[spec.name])
+        check_declared(spec, values[spec.name])
     check_known(getattr(node, '_parameter_overrides', {}), [s.name for s in specs] +
                 [name for name in getattr(node, '_parameters', {})])
     return values
 
 
-def check_choice(spec: Spec, value) -> None:
-    if spec.choices and value not in spec.choices:
-        raise ConfigError(f'{spec.name}: expected one of {", ".join(spec.choices)}, got {value!r}')
+def check_declared(spec: Spec, value) -> None:
+    """core.schema.check_value of a declared value; None is an unset array (ARRAY), which passes."""
+    if value is not None:
+        check_value(spec, value)
 
 
 def plain(value):

@@ -119,23 +119,13 @@ class VisualServoController:
 
     def _follow_drive(self) -> None:
         """drive_velocity: the drive's executed q̇ after q̇ₖ₋₁ (zero when none was sent: a stop) held Δt, by
-        `_drive`'s model from the last estimate (zero at first); None without a lag."""
-        drive = self._drive() if self._joint_space else None
-        if drive is None:
+        the `_drive` model from the last estimate (zero at first); None without a lag."""
+        if self._drive is None:
             self.drive_velocity = None
             return
         start = np.zeros(self.robot.n) if self.drive_velocity is None else self.drive_velocity
-        moved = drive.step(start.tolist(), self._previous().tolist(), self.config.dt)[0]
+        moved = self._drive.step(start.tolist(), self._previous().tolist(), self.config.dt)[0]
         self.drive_velocity = np.array(moved)
-
-    def _drive(self) -> Optional[Drive]:
-        """Joint space: the arm's drives as the controller models them, None without a lag: D.1 saturating
-        at the joints' a_max, its τ from config.drive_lag_s = Drive.lag (τ, plus Δt/2 when it saturates)."""
-        lag = self.config.drive_lag_s
-        if lag <= 0.0:
-            return None
-        accel = tuple(self._acceleration or ())
-        return Drive(max(0.0, lag - (0.5 * self.config.dt if accel else 0.0)), accel)
 
     def record_stop(self) -> None:
         """This tick the arm was commanded zero (or the fallback's command) instead of this one's."""
@@ -274,7 +264,17 @@ class VisualServoController:
         accel = acceleration_vector(config.joint_accelerations, self.robot.joint_names) \
             if self._joint_space else []
         self._acceleration = accel if any(map(math.isfinite, accel)) else None
+        self._drive = self._drive_model()
         self._joint_error = config.uncertainty.joint_rad if config.uncertainty is not None else 0.0
+
+    def _drive_model(self) -> Optional[Drive]:
+        """Joint space: the arm's drives as the controller models them, None without a lag: D.1 saturating
+        at the joints' a_max, its τ from config.drive_lag_s = Drive.lag (τ, plus Δt/2 when it saturates)."""
+        lag = self.config.drive_lag_s
+        if not self._joint_space or lag <= 0.0:
+            return None
+        accel = tuple(self._acceleration or ())
+        return Drive(max(0.0, lag - (0.5 * self.config.dt if accel else 0.0)), accel)
 
     def _limit(self, twist: list) -> np.ndarray:
         """The twist (6 floats) inside this tick's velocity box, masked axes exactly 0 (`limit_twist`)."""

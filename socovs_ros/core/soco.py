@@ -246,7 +246,7 @@ class SocoController(VisualServoController):
         offset = self._pending_joints()   # the latency: the pending motion, or this command acting longer
         motions = joint_motions(self.robot, q, offset)
         horizon = self.config.dt + self._coasting() + (self.latency_s if offset is None else 0.0)
-        drive = None if self.drive_velocity is None else self._drive()
+        drive = None if self.drive_velocity is None else self._drive
         lagged = None if drive is None else joint_motions(self.robot, q, offset, (self.drive_velocity, drive))
         window = self._window(features, depths, horizon, motions,
                               None if offset is None else motions(np.zeros(self.robot.n), np.zeros(1))[0],

@@ -19,7 +19,7 @@ the command down along its own direction to the largest κ whose motion is insid
 q̇ scaled by κ moves along the same path, only slower, so the motion of κ·command over the window is the
 motion of the command over κ of it (`first_exit`), and κ = 0 (no motion of this command) is inside by
 construction (a coordinate already past its bound has the bound relaxed to where it starts). So the step
-always ends, after at most ROUNDS + 1 + 2 SCALE_STEPS + 1 checks.
+always ends, after at most ROUNDS + 3 SCALE_STEPS + 3 checks (two braking commands, then the scale-down).
 """
 import functools
 import math
@@ -261,8 +261,7 @@ class Window:
         for path in self._unproven(command):
             coarse = self.excess(command, samples=COARSE_SAMPLES if path is self.paths[0] else LAG_SAMPLES,
                                  paths=(path,)).max(axis=0)
-            fine = coarse if coarse is not None and coarse.max() <= 0.0 else \
-                self.excess(command, paths=(path,)).max(axis=0)
+            fine = coarse if coarse.max() <= 0.0 else self.excess(command, paths=(path,)).max(axis=0)
             over = np.maximum(over, fine)
         return over
 
